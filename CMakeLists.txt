@@ -17,6 +17,7 @@ find_package(assimp REQUIRED)
 find_package(fcl REQUIRED)
 find_package(yaml-cpp REQUIRED)
 find_package(Threads REQUIRED)
+find_package(SQLite3 REQUIRED)
 
 # SuiteSparse 5.12 ships no CMake config (REFERENCES.md): find CHOLMOD by hand.
 find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
