@@ -18,6 +18,9 @@ find_package(fcl REQUIRED)
 find_package(yaml-cpp REQUIRED)
 find_package(Threads REQUIRED)
 find_package(SQLite3 REQUIRED)
+# Headless rendering: EGL through GLVND (surfaceless Mesa / llvmpipe), PNG frames.
+find_package(OpenGL REQUIRED COMPONENTS OpenGL EGL)
+find_package(PNG REQUIRED)
 
 # SuiteSparse 5.12 ships no CMake config (REFERENCES.md): find CHOLMOD by hand.
 find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
@@ -39,6 +42,7 @@ endif()
 set(ENDO_SHARED_DIR "${CMAKE_SOURCE_DIR}/../shared" CACHE PATH "The team's shared folder")
 
 add_subdirectory(engine)
+add_subdirectory(engine/render)
 add_subdirectory(haptics)
 add_subdirectory(trainer)
 

@@ -4,7 +4,8 @@ file(GLOB ENDO_ENGINE_SOURCES CONFIGURE_DEPENDS
   ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp
   ${CMAKE_CURRENT_SOURCE_DIR}/anatomy/*.cpp
   ${CMAKE_CURRENT_SOURCE_DIR}/guidewire/*.cpp
-  ${CMAKE_CURRENT_SOURCE_DIR}/contact/*.cpp)
+  ${CMAKE_CURRENT_SOURCE_DIR}/contact/*.cpp
+  ${CMAKE_CURRENT_SOURCE_DIR}/tracking/*.cpp)
 add_library(endo_engine STATIC ${ENDO_ENGINE_SOURCES})
 target_include_directories(endo_engine PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(endo_engine
