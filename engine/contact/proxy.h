@@ -1,0 +1,135 @@
+// Collision separation (seed 1 III.A): HIP, SSP and the constraint element.
+//
+// Every guidewire node (or a 3-DOF stylus point, the same code) has a HIP
+// (haptic interaction point: where the device / the rod's unconstrained motion
+// puts it) and an SSP (simulation space point, the proxy). While the HIP is in
+// the lumen the SSP coincides with it (ElementKind::Free). When the segment
+// SSP → HIP crosses the wall, the SSP stops at the crossing, held by that facet;
+// from then on it moves to the point of the wall nearest the HIP that is
+// reachable by walking the topology from its current element, the god-object
+// rule of Zilles & Salisbury 1995 ("A constraint-based god-object method for
+// haptic display", IROS) on a triangulated surface:
+//
+//   facet ABC: closest point of ABC to the HIP (Ericson §5.1.5). Inside ABC:
+//   done (Facet). On edge AC: the facet ACD across it is tried; if ACD has a
+//   strictly nearer point the walk moves on to ACD, otherwise the SSP rests on
+//   the edge (Edge: a convex edge, the minimum of both facets). On vertex A:
+//   the facets of A's fan are tried; none nearer: the SSP rests on the vertex
+//   (Vertex: three or more facets).
+//
+// Each move strictly decreases |SSP − HIP|, so the walk cannot cycle; it is cut
+// at ProxyParams::max_hops (then reported, see below). No global search.
+//
+// Release (back to Free): the HIP is on the lumen side of the element, tested
+// with the element's normal, the edge pseudonormal (sum of the two facet
+// normals) or the angle-weighted vertex pseudonormal (Bærentzen & Aanæs 2005,
+// "Signed distance computation using the angle weighted pseudonormal", IEEE
+// TVCG 11(3): the sign of (HIP − closest point)·pseudonormal is the side). A
+// released or free SSP moving to the HIP is checked by one segment query of the
+// broad phase (first contact), skipped while the HIP stays inside the free
+// proxy's safe ball (a ball around a point of the lumen with radius its
+// distance to the wall, which the segment cannot leave).
+//
+// Two entry points:
+//   - update_proxy(topology, vertices, proxy, hip): the topology walk alone.
+//     It never touches the broad phase and returns NeedsBroadPhase when a free
+//     proxy leaves its safe ball or a proxy is released, WalkFailed when the
+//     walk cannot finish (hop limit, NaN, bad element).
+//   - update_proxy(topology, vertices, boxes, proxy, hip): the whole rule: the
+//     walk, then the broad phase for first contact / release, and relocalisation
+//     (exact nearest surface point, inside/outside by pseudonormal) when the
+//     walk fails; Fault when that fails too (non-finite HIP, broken boxes): the
+//     SSP is left where it was and the caller zeroes the force.
+//
+// Both are allocation-free, exception-free, I/O-free and deterministic.
+// Geometry: the rest lumen surface (facet normals out of the lumen, into the
+// wall, as in mesh.h). The SSP is always inside the lumen or on its surface.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <vector>
+
+#include "engine/anatomy/topology.h"
+#include "engine/contact/broad_phase.h"
+#include "engine/contact/geometry.h"
+
+namespace endo::contact {
+
+enum class ElementKind : std::uint8_t { Free, Facet, Edge, Vertex };
+
+enum class ProxyStatus : std::uint8_t {
+  Free,             // SSP = HIP, in the lumen
+  Contact,          // SSP on the wall, held by its constraint element
+  NeedsBroadPhase,  // topology-only update: safe ball left or released; SSP on its last valid place
+  WalkFailed,       // topology-only update: walk could not finish; proxy unchanged
+  Relocalised,      // full update: walk failed, broad phase placed the SSP again
+  Fault             // full update: no valid placement; proxy unchanged, zero the force
+};
+
+struct Proxy {
+  Vec3 ssp = Vec3::Zero();  // simulation space point (m)
+  Vec3 hip = Vec3::Zero();  // last HIP given
+  ElementKind kind = ElementKind::Free;
+  int element = -1;         // facet, edge or vertex index (−1 when Free)
+  // A facet containing the SSP, its vertices and the SSP's barycentric
+  // weights in it (the support the wall response pushes on). Valid in contact.
+  int facet = -1;
+  std::array<int, 3> vertices{-1, -1, -1};
+  std::array<double, 3> weights{0.0, 0.0, 0.0};
+  // Contact direction (unit, into the wall): (HIP − SSP)/|HIP − SSP|, or the
+  // element's pseudonormal when they coincide. Penetration |HIP − SSP| (m),
+  // 0 when the HIP is not on the wall side.
+  Vec3 normal = Vec3::Zero();
+  double penetration = 0.0;
+  // Free proxy's safe ball (radius 0: none, the next move is checked).
+  Vec3 ball_center = Vec3::Zero();
+  double ball_radius = 0.0;
+  // Diagnostics of the last update.
+  int hops = 0;          // facets visited by the walk
+  int casts = 0;         // broad-phase segment queries
+  int relocalisations = 0;  // cumulative
+  int faults = 0;           // cumulative
+};
+
+struct ProxyParams {
+  int max_hops = 64;        // walk length bound per update
+  int max_phases = 4;       // walk / cast alternations per update
+  // The released SSP is moved this far (× the lumen's bounding diagonal) into
+  // the lumen along its element's pseudonormal before the segment query, so the
+  // query starts strictly inside the lumen.
+  double release_offset = 1e-10;
+  // A free SSP's safe ball is shrunk by this fraction.
+  double ball_margin = 1e-6;
+};
+
+// A free proxy at `position` (which the caller guarantees is in the lumen) with
+// no safe ball yet.
+Proxy make_free_proxy(const Vec3& position);
+
+// Topology walk only (see the header comment).
+ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& lumen_vertices,
+                         Proxy& proxy, const Vec3& hip, const ProxyParams& params = {});
+
+// The whole rule with first contact, release and relocalisation.
+ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& lumen_vertices,
+                         const SpaceBoxes& boxes, Proxy& proxy, const Vec3& hip, const ProxyParams& params = {});
+
+// Place a proxy from scratch at `point`: Free at the point if it is in the
+// lumen (exact nearest surface point, pseudonormal sign), else on the nearest
+// surface point. Returns false (proxy unchanged) for a non-finite point or a
+// failed query. Used for first placement and relocalisation.
+bool place_proxy(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& lumen_vertices,
+                 const SpaceBoxes& boxes, Proxy& proxy, const Vec3& point);
+
+// Unit normal of facet f (out of the lumen).
+Vec3 facet_unit_normal(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& vertices, int f);
+// Pseudonormal (unit) of a feature: facet normal, edge (sum of its facets'
+// unit normals), vertex (angle-weighted, Thürmer & Wüthrich 1998 / Bærentzen &
+// Aanæs 2005).
+Vec3 edge_pseudonormal(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& vertices, int edge);
+Vec3 vertex_pseudonormal(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& vertices, int vertex);
+Vec3 element_pseudonormal(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& vertices,
+                          ElementKind kind, int element);
+
+}  // namespace endo::contact

@@ -1,0 +1,229 @@
+#include "engine/contact/wall_response.h"
+
+#include <cmath>
+#include <string>
+
+#include <Eigen/SparseCholesky>
+
+#include "engine/anatomy/springs.h"
+#include "engine/error.h"
+
+namespace endo::contact {
+
+namespace {
+
+size_t sz(int i) { return static_cast<size_t>(i); }
+
+// C_ij: displacement of lumen vertex i per unit force at lumen vertex j, for
+// i, j vertices of facet f.
+Mat3 block(const CondensedWall& wall, const anatomy::Topology& lumen, int f, int i, int j) {
+  if (i == j) return wall.vertex_compliance[sz(i)];
+  const int e = lumen.edge_of_facet(f, i, j);
+  const Mat3& c = wall.edge_compliance[sz(e)];  // displacement of min per force at max
+  return i < j ? c : Mat3(c.transpose());
+}
+
+}  // namespace
+
+CondensedWall condense_wall(const anatomy::WallMesh& wall, const anatomy::Topology& lumen) {
+  const char* where = "condense_wall";
+  const int nv = wall.lumen_vertex_count;
+  if (lumen.vertex_count != nv || lumen.facet_vertices != wall.lumen_facets) {
+    throw InputError(where, "a lumen topology of " + std::to_string(lumen.vertex_count) + " vertices / " +
+                                std::to_string(lumen.facet_count()) + " facets",
+                     "the wall's lumen (" + std::to_string(nv) + " vertices, same facets)");
+  }
+  if (wall.thickness.size() != sz(nv)) {
+    throw InputError(where, "wall thickness of size " + std::to_string(wall.thickness.size()),
+                     "one per lumen vertex");
+  }
+  const anatomy::SpringNetwork net = anatomy::wall_network(wall);
+  const Eigen::SparseMatrix<double> K = anatomy::tangent_stiffness(net, net.rest_positions);
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(K);
+  if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > 0.0)) {
+    throw InputError(where, "a singular or indefinite linearised wall network",
+                     "a positive definite network (tethers on, no free parts)");
+  }
+  CondensedWall out;
+  out.lumen_vertex_count = nv;
+  out.vertex_compliance.assign(sz(nv), Mat3::Zero());
+  out.edge_compliance.assign(sz(lumen.edge_count()), Mat3::Zero());
+  out.thickness = wall.thickness;
+  Eigen::VectorXd rhs = Eigen::VectorXd::Zero(K.rows());
+  Eigen::VectorXd u(K.rows());
+  for (int j = 0; j < nv; ++j) {
+    for (int a = 0; a < 3; ++a) {
+      rhs.setZero();
+      rhs[3 * j + a] = 1.0;
+      u = ldlt.solve(rhs);
+      out.vertex_compliance[sz(j)].col(a) = u.segment<3>(3 * j);
+      const auto spokes = lumen.edges_of_vertex(j);
+      const auto others = lumen.neighbors_of_vertex(j);
+      for (size_t s = 0; s < spokes.size(); ++s) {
+        const int i = others[s];
+        if (i < j) out.edge_compliance[sz(spokes[s])].col(a) = u.segment<3>(3 * i);
+      }
+    }
+  }
+  // Scalar compliances along the vertex normals.
+  const std::vector<anatomy::Vec3> lumen_nodes(wall.nodes.begin(), wall.nodes.begin() + nv);
+  out.vertex_position = lumen_nodes;
+  out.vertex_normal.resize(sz(nv));
+  out.vertex_normal_compliance.resize(sz(nv));
+  for (int i = 0; i < nv; ++i) {
+    out.vertex_normal[sz(i)] = vertex_pseudonormal(lumen, lumen_nodes, i);
+    const Vec3& n = out.vertex_normal[sz(i)];
+    out.vertex_normal_compliance[sz(i)] = n.dot(out.vertex_compliance[sz(i)] * n);
+  }
+  out.edge_normal_compliance.resize(sz(lumen.edge_count()));
+  for (int e = 0; e < lumen.edge_count(); ++e) {
+    const auto& ab = lumen.edge_vertices[sz(e)];
+    out.edge_normal_compliance[sz(e)] =
+        out.vertex_normal[sz(ab[0])].dot(out.edge_compliance[sz(e)] * out.vertex_normal[sz(ab[1])]);
+  }
+  return out;
+}
+
+namespace {
+
+// a_ij for vertices i, j of facet f.
+double normal_block(const CondensedWall& wall, const anatomy::Topology& lumen, int f, int i, int j) {
+  if (i == j) return wall.vertex_normal_compliance[sz(i)];
+  return wall.edge_normal_compliance[sz(lumen.edge_of_facet(f, i, j))];
+}
+
+}  // namespace
+
+double contact_compliance(const CondensedWall& wall, const anatomy::Topology& lumen, int facet,
+                          const std::array<double, 3>& weights) {
+  const anatomy::Facet& t = lumen.facet_vertices[sz(facet)];
+  double c = 0.0;
+  for (int i = 0; i < 3; ++i) {
+    if (weights[sz(i)] == 0.0) continue;
+    for (int j = 0; j < 3; ++j) {
+      if (weights[sz(j)] == 0.0) continue;
+      c += weights[sz(i)] * weights[sz(j)] * normal_block(wall, lumen, facet, t[sz(i)], t[sz(j)]);
+    }
+  }
+  return c;
+}
+
+double wall_energy(double k_w, double thickness, const WallLaw& law, double delta) {
+  if (!(law.beta > 1e-12) || !(thickness > 0.0)) return 0.5 * k_w * delta * delta;
+  const double tau = thickness / law.beta;
+  return k_w * (tau * tau * std::expm1(delta / tau) - tau * delta);
+}
+
+double wall_reaction(double k_w, double thickness, const WallLaw& law, double delta) {
+  // Fung-type exponential stiffening (see header); expm1 keeps β → 0 exact.
+  if (!(law.beta > 1e-12) || !(thickness > 0.0)) return k_w * delta;
+  return k_w * (thickness / law.beta) * std::expm1(law.beta * delta / thickness);
+}
+
+BisectionResult bisect_contact(double k_c, double penetration, double k_w, double thickness, const WallLaw& law,
+                               const BisectionParams& params) {
+  BisectionResult r;
+  if (!(penetration > 0.0) || !std::isfinite(penetration) || !(k_c > 0.0) || !std::isfinite(k_c) ||
+      !(k_w > 0.0) || !std::isfinite(k_w)) {
+    r.converged = penetration == 0.0;
+    return r;
+  }
+  // g(δ) = k_c (p − δ) − f_w(δ) is strictly decreasing, g(0) > 0 ≥ g(p).
+  double lo = 0.0;
+  double hi = penetration;
+  int it = 0;
+  while (it < params.max_iterations) {
+    ++it;
+    const double mid = 0.5 * (lo + hi);
+    const double g = k_c * (penetration - mid) - wall_reaction(k_w, thickness, law, mid);
+    if (g > 0.0) {
+      lo = mid;
+    } else {
+      hi = mid;
+    }
+    if (hi - lo <= params.relative_tolerance * hi) {
+      r.converged = true;
+      break;
+    }
+  }
+  r.iterations = it;
+  r.delta = 0.5 * (lo + hi);
+  // The wall side keeps full relative precision when δ* → p (k_w ≪ k_c).
+  r.force = wall_reaction(k_w, thickness, law, r.delta);
+  return r;
+}
+
+Vec3 contact_response(const CondensedWall& wall, const anatomy::Topology& lumen, const Proxy& proxy, double k_c,
+                      const WallLaw& law, const BisectionParams& params, WallContact& out) {
+  out = WallContact{};
+  if (proxy.kind == ElementKind::Free || proxy.facet < 0 || !(proxy.penetration > 0.0)) return Vec3::Zero();
+  const Vec3& n = proxy.normal;
+  const int f = proxy.facet;
+  const std::array<double, 3>& w = proxy.weights;
+  const double c = contact_compliance(wall, lumen, f, w);
+  if (!(c > 0.0) || !std::isfinite(c)) return Vec3::Zero();
+  const double k_w = 1.0 / c;
+  const anatomy::Facet& t = lumen.facet_vertices[sz(f)];
+  double thickness = 0.0;
+  for (int i = 0; i < 3; ++i) thickness += w[sz(i)] * wall.thickness[sz(t[sz(i)])];
+  const BisectionResult r = bisect_contact(k_c, proxy.penetration, k_w, thickness, law, params);
+  Vec3 force = -r.force * n;
+  // Tangential part of −∇_h E (see header): only where the SSP can slide.
+  if (proxy.kind == ElementKind::Facet || proxy.kind == ElementKind::Edge) {
+    const Vec3& A = wall.vertex_position[sz(t[0])];
+    const Vec3& B = wall.vertex_position[sz(t[1])];
+    const Vec3& C = wall.vertex_position[sz(t[2])];
+    Vec3 nf = (B - A).cross(C - A);
+    const double area2 = nf.norm();
+    if (area2 > 0.0) {
+      nf /= area2;
+      // Gradients of the barycentric coordinates in the facet plane.
+      const std::array<Vec3, 3> grad{nf.cross(C - B) / area2, nf.cross(A - C) / area2, nf.cross(B - A) / area2};
+      Vec3 grad_c = Vec3::Zero();
+      Vec3 grad_t = Vec3::Zero();
+      for (int i = 0; i < 3; ++i) {
+        double dc = 0.0;
+        for (int j = 0; j < 3; ++j) dc += 2.0 * normal_block(wall, lumen, f, t[sz(i)], t[sz(j)]) * w[sz(j)];
+        grad_c += dc * grad[sz(i)];
+        grad_t += wall.thickness[sz(t[sz(i)])] * grad[sz(i)];
+      }
+      const Vec3 grad_k = -grad_c / (c * c);
+      const double W = wall_energy(k_w, thickness, law, r.delta);
+      double dW_dt = 0.0;
+      if (law.beta > 1e-12 && thickness > 0.0) {
+        const double tau = thickness / law.beta;
+        const double x = r.delta / tau;
+        dW_dt = (k_w / law.beta) * (2.0 * tau * std::expm1(x) - r.delta * (std::exp(x) + 1.0));
+      }
+      Vec3 g = (W / k_w) * grad_k + dW_dt * grad_t;
+      if (proxy.kind == ElementKind::Edge) {
+        const auto& ev = lumen.edge_vertices[sz(proxy.element)];
+        const Vec3 e = (wall.vertex_position[sz(ev[1])] - wall.vertex_position[sz(ev[0])]).normalized();
+        g = g.dot(e) * e;
+      }
+      force -= g;
+    }
+  }
+  if (!force.allFinite()) return Vec3::Zero();
+  out.facet = f;
+  out.vertices = t;
+  out.weights = w;
+  out.normal = n;
+  out.delta = r.delta;
+  out.wall_stiffness = k_w;
+  out.force = force;
+  out.iterations = r.iterations;
+  out.converged = r.converged;
+  const double scale = r.delta / c;
+  for (int i = 0; i < 3; ++i) {
+    Vec3 u = Vec3::Zero();
+    for (int j = 0; j < 3; ++j) {
+      if (w[sz(j)] == 0.0) continue;
+      u += w[sz(j)] * (block(wall, lumen, f, t[sz(i)], t[sz(j)]) * wall.vertex_normal[sz(t[sz(j)])]);
+    }
+    out.displacement[sz(i)] = scale * u;
+  }
+  return force;
+}
+
+}  // namespace endo::contact

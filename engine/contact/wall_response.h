@@ -1,0 +1,134 @@
+// The wall's response to a contact and the feedback force (seed 1 IV, issue 4
+// item 4).
+//
+// Contact on a facet pushes its three vertices, with the SSP's barycentric
+// weights w, into the tetrahedral spring network of the wall (wall.h,
+// springs.h). For the 1 ms step the network is condensed at bake time: the
+// linearised network K (tangent stiffness at rest, springs plus tethers) is
+// factorised once (Eigen SimplicialLDLT) and solved for a unit load along each
+// axis at each lumen vertex, keeping the 3×3 compliance blocks C_ii of every
+// lumen vertex and C_ij of every lumen edge (static condensation onto the lumen
+// surface; Guyan 1965, "Reduction of stiffness and mass matrices", AIAA J 3(2)).
+// With ν_i the angle-weighted normal of lumen vertex i, a contact at weights w
+// sees the point compliance
+//     c(w) = Σ_ij w_i w_j a_ij,   a_ij = ν_iᵀ C_ij ν_j,     k_w = 1/c  (N/m)
+// (the load w_j F ν_j at each vertex, the displacement read back along ν_i with
+// the same weights: reciprocity makes this the work-conjugate point
+// stiffness). It depends on the SSP's place only, continuously across edges.
+//
+// Strain stiffening of arterial wall (Fung 1967, "Elasticity of soft tissues in
+// simple elongation", Am J Physiol 213(6):1532; exponential laws for arteries:
+// Fung, Fronek & Patitucci 1979, Am J Physiol 237:H620): the tangent stiffness
+// grows as k(ε) = k_w · exp(β ε) with the local strain ε = δ/t (t the wall
+// thickness at the contact, interpolated with w), so the reaction is
+//     f_w(δ) = k_w · (t/β) · (exp(β δ / t) − 1)     (β → 0: k_w δ).
+// β is a tissue parameter of the scenario (0 = the linear spring network).
+//
+// Feedback (seed 1 IV, the bisection method): the coupling spring HIP–SSP of
+// stiffness k_c and the wall are in series. With penetration p = |HIP − SSP|
+// along the contact direction n and wall displacement δ of the contact point,
+//     f_c(δ) = k_c (p − δ)   (decreasing),   f_w(δ)   (increasing, f_w(0) = 0),
+// the equilibrium δ* ∈ [0, p] is found by bisection of f_c − f_w on the bracket
+// [0, p] (bounded iterations, tolerance a parameter). Linear closed form:
+// δ* = k_c p/(k_c + k_w).
+//
+// Force on the HIP (the device): F = −∇_h E of the series energy
+//     E(h) = min_δ ½ k_c (p − δ)² + W(δ; k_w(s), t(s)),  W = ∫₀^δ f_w,
+// s = SSP(h), so that the rendered field is conservative (a stiffness that
+// varies along the wall would otherwise pump energy around closed loops):
+//     F = −f_w(δ*) n − (∂W/∂k_w ∇k_w + ∂W/∂t ∇t) projected by ∂s/∂h
+// (envelope theorem; ∇_h p = n because s is the nearest point; ∂s/∂h is the
+// facet's tangent projector, the edge's direction e eᵀ, or 0 on a vertex).
+// ∂W/∂k_w = W/k_w; for the exponential law, with τ = t/β and x = δ/τ,
+// W = k_w (τ² expm1(x) − τ δ) and ∂W/∂t = (k_w/β)(2τ expm1(x) − δ (eˣ + 1)).
+//
+// The displacement of the contact facet's vertices, u_i = (δ*/c) Σ_j w_j C_ij ν_j
+// (the linear shape scaled to the equilibrium depth), goes into a WallContact
+// the renderer reads.
+//
+// condense_wall allocates and may throw (bake time); everything else is
+// allocation-free, exception-free and deterministic.
+#pragma once
+
+#include <array>
+#include <vector>
+
+#include "engine/anatomy/topology.h"
+#include "engine/anatomy/wall.h"
+#include "engine/contact/geometry.h"
+#include "engine/contact/proxy.h"
+
+namespace endo::contact {
+
+struct CondensedWall {
+  int lumen_vertex_count = 0;
+  std::vector<Mat3> vertex_compliance;  // C_ii (m/N), per lumen vertex
+  // Per lumen-surface edge e = {a, b} (a < b, Topology numbering): C_ab, the
+  // displacement of a per unit force at b (C_ba = C_abᵀ by reciprocity).
+  std::vector<Mat3> edge_compliance;
+  std::vector<double> thickness;  // wall thickness per lumen vertex (m)
+  std::vector<Vec3> vertex_position;          // rest lumen vertices (m)
+  std::vector<Vec3> vertex_normal;            // ν_i, angle-weighted, unit
+  std::vector<double> vertex_normal_compliance;  // a_ii = ν_iᵀ C_ii ν_i (m/N)
+  std::vector<double> edge_normal_compliance;    // a_ab = ν_aᵀ C_ab ν_b per edge (m/N)
+};
+
+// Condenses `wall` onto its lumen surface (whose topology is `lumen`). Throws
+// InputError when the wall's lumen does not match the topology or the
+// linearised network is singular (e.g. no tethers: rigid-body modes).
+CondensedWall condense_wall(const anatomy::WallMesh& wall, const anatomy::Topology& lumen);
+
+struct WallLaw {
+  double beta = 0.0;  // Fung-type stiffening exponent on ε = δ/t (dimensionless, ≥ 0)
+};
+
+struct BisectionParams {
+  // Stop when the bracket is below this × its upper end (≈ relative error of
+  // δ* and of the force); 1e-6 is 1 µN at 1 N, 20 halvings.
+  double relative_tolerance = 1e-6;
+  int max_iterations = 64;
+};
+
+// Point compliance c(w) = Σ_ij w_i w_j a_ij (m/N) of facet f at weights w.
+double contact_compliance(const CondensedWall& wall, const anatomy::Topology& lumen, int facet,
+                          const std::array<double, 3>& weights);
+
+// Stored wall energy W(δ) = ∫₀^δ f_w (J).
+double wall_energy(double k_w, double thickness, const WallLaw& law, double delta);
+
+// Wall reaction f_w(δ) (N) of stiffness k_w and thickness t under law.
+double wall_reaction(double k_w, double thickness, const WallLaw& law, double delta);
+
+struct BisectionResult {
+  double delta = 0.0;  // equilibrium wall displacement (m)
+  double force = 0.0;  // f_w(δ*) (= k_c (p − δ*) at the equilibrium) (N)
+  int iterations = 0;
+  bool converged = false;  // bracket below tolerance within max_iterations
+};
+
+// Bisection on [0, p] of k_c (p − δ) − f_w(δ). p ≤ 0 or non-finite input:
+// zero result, converged = (p == 0).
+BisectionResult bisect_contact(double k_c, double penetration, double k_w, double thickness, const WallLaw& law,
+                               const BisectionParams& params = {});
+
+// Per contact, what the renderer and the step read.
+struct WallContact {
+  int facet = -1;
+  std::array<int, 3> vertices{-1, -1, -1};
+  std::array<double, 3> weights{};
+  std::array<Vec3, 3> displacement{Vec3::Zero(), Vec3::Zero(), Vec3::Zero()};  // m
+  Vec3 normal = Vec3::Zero();
+  double delta = 0.0;           // wall displacement at the contact point (m)
+  double wall_stiffness = 0.0;  // k_w (N/m)
+  Vec3 force = Vec3::Zero();    // on the HIP / device (N)
+  int iterations = 0;
+  bool converged = false;
+};
+
+// The wall response and feedback force of a proxy in contact (Facet, Edge or
+// Vertex element): fills `out` and returns the force on the HIP (zero when the
+// proxy is free, has no penetration, or the response is not finite).
+Vec3 contact_response(const CondensedWall& wall, const anatomy::Topology& lumen, const Proxy& proxy, double k_c,
+                      const WallLaw& law, const BisectionParams& params, WallContact& out);
+
+}  // namespace endo::contact

@@ -1,0 +1,375 @@
+// Geometry primitives and the HIP/SSP proxy (VERIFICATION.md E).
+#include <cmath>
+#include <cstring>
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "engine/contact/geometry.h"
+#include "engine/contact/proxy.h"
+#include "tests/contact/contact_fixtures.h"
+
+namespace endo::contact {
+namespace {
+
+using testing::Lumen;
+using testing::make_lumen;
+
+TEST(Geometry, TetBarycentricKnownAnswer) {
+  // VERIFICATION E: unit tet, p = (0.2, 0.3, 0.1) → (0.4, 0.2, 0.3, 0.1).
+  const Vec3 a(0, 0, 0), b(1, 0, 0), c(0, 1, 0), d(0, 0, 1);
+  const auto l = tet_barycentric(a, b, c, d, Vec3(0.2, 0.3, 0.1));
+  EXPECT_NEAR(l[0], 0.4, 1e-15);
+  EXPECT_NEAR(l[1], 0.2, 1e-15);
+  EXPECT_NEAR(l[2], 0.3, 1e-15);
+  EXPECT_NEAR(l[3], 0.1, 1e-15);
+  EXPECT_TRUE(inside_tet(l));
+  const auto o = tet_barycentric(a, b, c, d, Vec3(0.5, 0.5, 0.5));
+  EXPECT_NEAR(o[0], -0.5, 1e-15);
+  EXPECT_FALSE(inside_tet(o));
+  // Orientation does not matter: swapping two vertices swaps the coordinates.
+  const auto s = tet_barycentric(a, c, b, d, Vec3(0.2, 0.3, 0.1));
+  EXPECT_NEAR(s[1], 0.3, 1e-15);
+  EXPECT_NEAR(s[2], 0.2, 1e-15);
+}
+
+TEST(Geometry, TriangleBarycentricOfProjection) {
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (int i = 0; i < 1000; ++i) {
+    const Vec3 a(u(rng), u(rng), u(rng)), b(u(rng), u(rng), u(rng)), c(u(rng), u(rng), u(rng));
+    const Vec3 n = (b - a).cross(c - a).normalized();
+    const double w0 = u(rng), w1 = u(rng);
+    const Vec3 q = (1 - w0 - w1) * a + w0 * b + w1 * c;
+    const Vec3 p = q + 0.7 * u(rng) * n;  // off the plane
+    const auto w = triangle_barycentric(a, b, c, p);
+    EXPECT_NEAR(w[1], w0, 1e-9);
+    EXPECT_NEAR(w[2], w1, 1e-9);
+    EXPECT_NEAR(w[0] + w[1] + w[2], 1.0, 1e-12);
+  }
+}
+
+TEST(Geometry, ClosestPointsAgainstSampling) {
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (int i = 0; i < 300; ++i) {
+    const Vec3 a(u(rng), u(rng), u(rng)), b(u(rng), u(rng), u(rng)), c(u(rng), u(rng), u(rng));
+    const Vec3 p = 2.0 * Vec3(u(rng), u(rng), u(rng));
+    const TriangleClosest r = closest_point_on_triangle(p, a, b, c);
+    const double d = (r.point - p).norm();
+    EXPECT_LT((r.weights[0] * a + r.weights[1] * b + r.weights[2] * c - r.point).norm(), 1e-12);
+    for (double w : r.weights) EXPECT_GE(w, -1e-12);
+    // No sampled point of the triangle is nearer.
+    for (int s = 0; s < 400; ++s) {
+      double x = 0.5 * (u(rng) + 1), y = 0.5 * (u(rng) + 1);
+      if (x + y > 1) x = 1 - x, y = 1 - y;
+      EXPECT_GE(((1 - x - y) * a + x * b + y * c - p).norm(), d - 1e-12);
+    }
+    double t = 0;
+    const Vec3 q = closest_point_on_segment(p, a, b, &t);
+    for (int s = 0; s <= 100; ++s) EXPECT_GE((a + (b - a) * (s / 100.0) - p).norm(), (q - p).norm() - 1e-12);
+    EXPECT_GE(t, 0.0);
+    EXPECT_LE(t, 1.0);
+  }
+}
+
+TEST(Geometry, ObbSeparatingAxesKnownAnswer) {
+  // VERIFICATION E: two unit cubes, one turned 45° about z: overlap iff the
+  // centre distance along x is ≤ 0.5 + √2/2 = 1.20711.
+  Obb a;
+  a.half_extents = Vec3(0.5, 0.5, 0.5);
+  Obb b = a;
+  b.axes = Eigen::AngleAxisd(std::numbers::pi / 4, Vec3::UnitZ()).toRotationMatrix();
+  const double limit = 0.5 + std::sqrt(2.0) / 2.0;
+  EXPECT_NEAR(limit, 1.20711, 1e-5);
+  b.center = Vec3(limit - 1e-6, 0, 0);
+  EXPECT_TRUE(obb_overlap(a, b));
+  EXPECT_TRUE(obb_overlap(b, a));
+  b.center = Vec3(limit + 1e-6, 0, 0);
+  EXPECT_FALSE(obb_overlap(a, b));
+  EXPECT_FALSE(obb_overlap(b, a));
+  // Along the turned cube's face normal u = (1, 1, 0)/√2 the limit is the
+  // same 0.5 + √2/2 (its half-width 0.5 plus the unturned cube's projected
+  // half-width 0.5·(|u_x| + |u_y|) = √2/2): centre at distance d along u.
+  b.center = Vec3(1, 1, 0).normalized() * limit * (1.0 - 1e-6);
+  EXPECT_TRUE(obb_overlap(a, b));
+  b.center *= (1.0 + 2e-6) / (1.0 - 1e-6);
+  EXPECT_FALSE(obb_overlap(a, b));
+}
+
+TEST(Geometry, ObbDistanceAndSegment) {
+  Obb box;
+  box.center = Vec3(1, 2, 3);
+  box.axes = Eigen::AngleAxisd(0.3, Vec3(1, 2, 3).normalized()).toRotationMatrix();
+  box.half_extents = Vec3(0.5, 1.0, 2.0);
+  const Vec3 outside = box.center + box.axes * Vec3(1.5, 0.0, 0.0);
+  EXPECT_NEAR(obb_squared_distance(box, outside), 1.0, 1e-12);
+  EXPECT_EQ(obb_squared_distance(box, box.center), 0.0);
+  EXPECT_TRUE(obb_segment_overlap(box, outside, box.center));
+  EXPECT_FALSE(obb_segment_overlap(box, outside, outside + box.axes * Vec3(0.0, 3.0, 0.0)));
+  EXPECT_TRUE(obb_segment_overlap(box, box.center + box.axes * Vec3(0.4, -3, 0), box.center + box.axes * Vec3(0.4, 3, 0)));
+}
+
+constexpr double kK = 1000.0;  // coupling stiffness, N/m
+
+ProxyStatus move(const Lumen& l, Proxy& p, const Vec3& h) {
+  return update_proxy(l.topology, l.mesh.vertices, l.boxes, p, h);
+}
+
+TEST(Proxy, ConcaveCornerKnownAnswer) {
+  // VERIFICATION E: walls x = y = z = 0 (a box lumen [0, 2]³), proxy from
+  // (1, 1, 1), HIP moved to (−1, −2, −3) → proxy (0, 0, 0), force k·(1, 2, 3).
+  const Lumen l = make_lumen(testing::box(Vec3::Zero(), Vec3::Constant(2.0)));
+  for (int steps : {1, 100}) {
+    Proxy p = make_free_proxy(Vec3(1, 1, 1));
+    ProxyStatus s = ProxyStatus::Free;
+    for (int i = 1; i <= steps; ++i) {
+      const double t = static_cast<double>(i) / steps;
+      s = move(l, p, Vec3(1, 1, 1) + t * (Vec3(-1, -2, -3) - Vec3(1, 1, 1)));
+    }
+    EXPECT_EQ(s, ProxyStatus::Contact);
+    EXPECT_EQ(p.kind, ElementKind::Vertex);
+    EXPECT_EQ(p.element, 0);
+    EXPECT_LT(p.ssp.norm(), 1e-12);
+    const Vec3 force = kK * (p.ssp - p.hip);
+    EXPECT_LT((force - kK * Vec3(1, 2, 3)).norm(), 1e-9);
+    EXPECT_NEAR(p.penetration, std::sqrt(14.0), 1e-12);
+  }
+  // A concave edge: HIP (−1, 0.5, −1) → proxy (0, 0.5, 0) on the edge x = z = 0.
+  Proxy p = make_free_proxy(Vec3(1, 0.5, 1));
+  move(l, p, Vec3(-1, 0.5, -1));
+  EXPECT_EQ(p.kind, ElementKind::Edge);
+  EXPECT_LT((p.ssp - Vec3(0, 0.5, 0)).norm(), 1e-12);
+}
+
+TEST(Proxy, GodObjectInBoxIsTheProjection) {
+  // In a convex lumen the god-object is the Euclidean projection of the HIP
+  // onto the lumen (Zilles & Salisbury 1995): for the box, a clamp.
+  const Lumen l = make_lumen(testing::box(Vec3::Zero(), Vec3(2.0, 1.0, 3.0)));
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> g(0.0, 0.05);
+  Proxy p = make_free_proxy(Vec3(1.0, 0.5, 1.5));
+  Vec3 h = p.ssp;
+  int contacts = 0, edges = 0, vertices = 0;
+  for (int i = 0; i < 20000; ++i) {
+    h += Vec3(g(rng), g(rng), g(rng));
+    h = h.cwiseMax(Vec3(-1, -1, -1)).cwiseMin(Vec3(3, 2, 4));
+    const ProxyStatus s = move(l, p, h);
+    ASSERT_TRUE(s == ProxyStatus::Free || s == ProxyStatus::Contact) << i;
+    const Vec3 expected = h.cwiseMax(Vec3::Zero()).cwiseMin(Vec3(2.0, 1.0, 3.0));
+    ASSERT_LT((p.ssp - expected).norm(), 1e-12) << "step " << i;
+    contacts += s == ProxyStatus::Contact;
+    edges += p.kind == ElementKind::Edge;
+    vertices += p.kind == ElementKind::Vertex;
+  }
+  EXPECT_GT(contacts, 1000);
+  EXPECT_GT(edges, 100);
+  EXPECT_GT(vertices, 10);
+}
+
+TEST(Proxy, ConvexEdgeEnteredFromPlusX) {
+  // VERIFICATION E: the wall is the solid x ≤ 0, y ≤ 0 (an obstacle box
+  // [−4, 0] × [−4, 0] × [−4, 4] in an unbounded lumen: facets turned inward),
+  // entered from the +x side; HIP at (−2, −1, z) → force (2k, 0, 0). A
+  // nearest-surface penalty would pick the face y = 0 (distance 1): wrong.
+  const Lumen l = make_lumen(testing::inverted(testing::box(Vec3(-4, -4, -4), Vec3(0, 0, 4))));
+  const double z = 0.3;
+  for (int steps : {1, 50}) {
+    Proxy p = make_free_proxy(Vec3(1, -1, z));
+    for (int i = 1; i <= steps; ++i) {
+      const double t = static_cast<double>(i) / steps;
+      move(l, p, Vec3(1, -1, z) + t * (Vec3(-2, -1, z) - Vec3(1, -1, z)));
+    }
+    EXPECT_EQ(p.kind, ElementKind::Facet);
+    EXPECT_LT((kK * (p.ssp - p.hip) - Vec3(2 * kK, 0, 0)).norm(), 1e-9);
+    // The penalty's choice, for contrast: the nearest surface point is on y = 0.
+    const NearestFacet nf = nearest_facet(l.boxes, l.topology, l.mesh.vertices, p.hip);
+    EXPECT_NEAR(nf.distance, 1.0, 1e-12);
+    EXPECT_NEAR(nf.point.y(), 0.0, 1e-12);
+
+    // Deeper, across the bisector x = y of the wedge: still held by x = 0.
+    move(l, p, Vec3(-1, -2.5, z));
+    EXPECT_LT((p.ssp - Vec3(0, -2.5, z)).norm(), 1e-12);
+    // Out over the ridge into the lumen above it: released, SSP = HIP.
+    EXPECT_EQ(move(l, p, Vec3(-1, 0.5, z)), ProxyStatus::Free);
+    EXPECT_EQ(p.ssp, Vec3(-1, 0.5, z));
+    // Back down through the top face y = 0: held by it.
+    move(l, p, Vec3(-1.5, -0.5, z));
+    EXPECT_LT((p.ssp - Vec3(-1.5, 0.0, z)).norm(), 1e-12);
+  }
+}
+
+TEST(Proxy, ReleaseFaultAndRelocalisation) {
+  const Lumen l = make_lumen(testing::box(Vec3::Zero(), Vec3::Constant(2.0)));
+  Proxy p = make_free_proxy(Vec3(1, 1, 1));
+  // Topology-only update: a free proxy without a safe ball needs the broad phase.
+  EXPECT_EQ(update_proxy(l.topology, l.mesh.vertices, p, Vec3(1.1, 1, 1)), ProxyStatus::NeedsBroadPhase);
+  EXPECT_EQ(move(l, p, Vec3(1.1, 1, 1)), ProxyStatus::Free);
+  EXPECT_NEAR(p.ball_radius, 0.9, 1e-12);
+  // Inside the safe ball the topology-only update suffices.
+  EXPECT_EQ(update_proxy(l.topology, l.mesh.vertices, p, Vec3(1.2, 1, 1)), ProxyStatus::Free);
+  EXPECT_EQ(p.ssp, Vec3(1.2, 1, 1));
+  EXPECT_EQ(move(l, p, Vec3(1, 1, -0.5)), ProxyStatus::Contact);
+  EXPECT_LT((p.ssp - Vec3(1, 1, 0)).norm(), 1e-12);
+  EXPECT_NEAR(p.penetration, 0.5, 1e-12);
+  EXPECT_LT((p.normal - Vec3(0, 0, -1)).norm(), 1e-12);
+  // Back inside: free again, SSP = HIP.
+  EXPECT_EQ(move(l, p, Vec3(1.3, 1.2, 0.4)), ProxyStatus::Free);
+  EXPECT_EQ(p.ssp, Vec3(1.3, 1.2, 0.4));
+  // NaN HIP: a fault, the proxy is left as it was.
+  const Proxy before = p;
+  EXPECT_EQ(move(l, p, Vec3(NAN, 0, 0)), ProxyStatus::Fault);
+  EXPECT_EQ(p.ssp, before.ssp);
+  EXPECT_EQ(p.faults, 1);
+  // A corrupted element: the walk fails, the broad phase relocalises.
+  move(l, p, Vec3(1, 1, -0.5));
+  p.facet = 1 << 20;
+  EXPECT_EQ(update_proxy(l.topology, l.mesh.vertices, p, Vec3(1, 1, -0.6)), ProxyStatus::WalkFailed);
+  EXPECT_EQ(move(l, p, Vec3(1, 1, -0.6)), ProxyStatus::Relocalised);
+  EXPECT_LT((p.ssp - Vec3(1, 1, 0)).norm(), 1e-12);
+  EXPECT_EQ(p.relocalisations, 1);
+}
+
+struct InvariantResult {
+  long moves = 0, contacts = 0, relocalised = 0, faults = 0, violations = 0;
+  double worst = 0.0;  // most negative signed distance seen (m)
+};
+
+// 10⁶ random HIP moves (Gaussian random walk, 1 % uniform jumps), every SSP
+// checked against the brute-force signed distance (≥ −1e-9 m).
+InvariantResult random_moves(const Lumen& l, const Vec3& lo, const Vec3& hi, const Vec3& start, double sigma,
+                             long count, std::uint64_t seed, bool lumen_inside) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> g(0.0, sigma);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  InvariantResult r;
+  Proxy p = make_free_proxy(start);
+  Vec3 h = start;
+  for (long i = 0; i < count; ++i) {
+    if (u(rng) < 0.01) {
+      h = lo + Vec3(u(rng), u(rng), u(rng)).cwiseProduct(hi - lo);
+    } else {
+      h += Vec3(g(rng), g(rng), g(rng));
+      h = h.cwiseMax(lo).cwiseMin(hi);
+    }
+    const ProxyStatus s = move(l, p, h);
+    ++r.moves;
+    r.contacts += s == ProxyStatus::Contact;
+    r.relocalised += s == ProxyStatus::Relocalised;
+    r.faults += s == ProxyStatus::Fault;
+    const double d = testing::brute_distance(l.mesh, p.ssp);
+    if (d > 1e-9) {
+      const bool in_lumen = testing::brute_inside(l.mesh, p.ssp) == lumen_inside;
+      if (!in_lumen) {
+        ++r.violations;
+        r.worst = std::min(r.worst, -d);
+      }
+    }
+  }
+  return r;
+}
+
+TEST(Proxy, NeverLeavesTheLumenIcosphere) {
+  const double R = 5e-3;  // 5 mm vessel-sized sphere, metres
+  const Lumen l = make_lumen(anatomy::fixtures::icosphere(2, R));
+  const InvariantResult r =
+      random_moves(l, Vec3::Constant(-1.6 * R), Vec3::Constant(1.6 * R), Vec3::Zero(), 0.05 * R, 1000000, 42, true);
+  EXPECT_EQ(r.violations, 0) << "worst " << r.worst;
+  EXPECT_EQ(r.faults, 0);
+  EXPECT_GT(r.contacts, 100000);
+  std::printf("icosphere: %ld moves, %ld in contact, %ld relocalised\n", r.moves, r.contacts, r.relocalised);
+}
+
+TEST(Proxy, NeverLeavesTheLumenCappedTube) {
+  const double r0 = 3e-3, L = 2e-2;
+  const Lumen l = make_lumen(testing::capped_tube(9, 16, r0, L));
+  const InvariantResult r = random_moves(l, Vec3(-1.6 * r0, -1.6 * r0, -0.3 * r0), Vec3(1.6 * r0, 1.6 * r0, L + 0.3 * r0),
+                                         Vec3(0, 0, 0.5 * L), 0.05 * r0, 1000000, 43, true);
+  EXPECT_EQ(r.violations, 0) << "worst " << r.worst;
+  EXPECT_EQ(r.faults, 0);
+  EXPECT_GT(r.contacts, 100000);
+  std::printf("capped tube: %ld moves, %ld in contact, %ld relocalised\n", r.moves, r.contacts, r.relocalised);
+}
+
+TEST(Proxy, NeverLeavesTheLumenAroundAnObstacle) {
+  // Unbounded lumen around a solid box: the ridges and corners are convex.
+  const Lumen l = make_lumen(testing::inverted(testing::box(Vec3(-1, -1, -1), Vec3(1, 1, 1))));
+  const InvariantResult r =
+      random_moves(l, Vec3::Constant(-1.5), Vec3::Constant(1.5), Vec3(1.3, 1.3, 1.3), 0.05, 200000, 44, false);
+  EXPECT_EQ(r.violations, 0) << "worst " << r.worst;
+  EXPECT_EQ(r.faults, 0);
+  EXPECT_GT(r.contacts, 10000);
+}
+
+// Sliding facet → edge → facet: for a god-object on a locally convex lumen the
+// proxy is the projection P(h) onto the lumen, and the force F = k (P(h) − h)
+// = −k (I − P)(h). I − P is (firmly) non-expansive for the projection onto a
+// convex set (Bauschke & Combettes 2011, Prop. 4.8), so |ΔF| ≤ k |Δh| for every
+// HIP motion: the force never jumps more than the HIP motion itself causes.
+TEST(Proxy, SlidingAcrossEdgesHasNoForceJump) {
+  const double R = 5e-3;
+  const Lumen l = make_lumen(anatomy::fixtures::icosphere(3, R));
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  long steps = 0, facets = 0, edges = 0, vertices = 0, element_changes = 0;
+  double worst_ratio = 0.0;
+  for (int path = 0; path < 200; ++path) {
+    const Vec3 start = Vec3(u(rng), u(rng), u(rng)).normalized();
+    const Vec3 axis = start.cross(Vec3(u(rng), u(rng), u(rng))).normalized();
+    const double depth = (0.02 + 0.2 * (u(rng) + 1.0)) * R;
+    Proxy p = make_free_proxy(Vec3::Zero());
+    move(l, p, start * (R + depth));
+    Vec3 f_prev = kK * (p.ssp - p.hip);
+    Vec3 h_prev = p.hip;
+    int element_prev = p.element;
+    for (int i = 1; i <= 400; ++i) {
+      const double angle = 0.004 * i;
+      const double radial = R + depth * (1.0 + 0.3 * std::sin(0.05 * i));
+      const Vec3 h = Eigen::AngleAxisd(angle, axis) * start * radial;
+      ASSERT_EQ(move(l, p, h), ProxyStatus::Contact);
+      const Vec3 f = kK * (p.ssp - p.hip);
+      const double dh = (h - h_prev).norm();
+      const double df = (f - f_prev).norm();
+      worst_ratio = std::max(worst_ratio, df / (kK * dh));
+      ASSERT_LE(df, kK * dh * (1.0 + 1e-9) + 1e-12 * kK * R) << "path " << path << " step " << i;
+      facets += p.kind == ElementKind::Facet;
+      edges += p.kind == ElementKind::Edge;
+      vertices += p.kind == ElementKind::Vertex;
+      element_changes += p.element != element_prev;
+      element_prev = p.element;
+      f_prev = f;
+      h_prev = h;
+      ++steps;
+    }
+  }
+  EXPECT_GT(facets, 1000);
+  EXPECT_GT(edges, 1000);
+  EXPECT_GT(vertices, 10);
+  EXPECT_GT(element_changes, 1000);
+  std::printf("sliding: %ld steps (%ld facet, %ld edge, %ld vertex), max |dF|/(k|dh|) = %.6f\n", steps, facets,
+              edges, vertices, worst_ratio);
+}
+
+TEST(Proxy, Deterministic) {
+  const Lumen l = make_lumen(anatomy::fixtures::icosphere(2, 1.0));
+  auto run = [&]() {
+    std::mt19937_64 rng(9);
+    std::normal_distribution<double> g(0.0, 0.05);
+    Proxy p = make_free_proxy(Vec3::Zero());
+    Vec3 h = Vec3::Zero();
+    std::vector<double> out;
+    for (int i = 0; i < 20000; ++i) {
+      h = (h + Vec3(g(rng), g(rng), g(rng))).cwiseMax(Vec3::Constant(-1.5)).cwiseMin(Vec3::Constant(1.5));
+      move(l, p, h);
+      out.insert(out.end(), {p.ssp.x(), p.ssp.y(), p.ssp.z(), static_cast<double>(p.element)});
+    }
+    return out;
+  };
+  const std::vector<double> a = run();
+  const std::vector<double> b = run();
+  ASSERT_EQ(a.size(), b.size());
+  EXPECT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(double)), 0);
+}
+
+}  // namespace
+}  // namespace endo::contact
