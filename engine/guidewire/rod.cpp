@@ -1,0 +1,878 @@
+// Discrete elastic rod + implicit Euler (see rod.h for the formulation and sources).
+#include "engine/guidewire/rod.h"
+
+#include <cholmod.h>
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "engine/error.h"
+
+namespace endo::guidewire {
+
+namespace {
+
+constexpr int kBand = 10;  // half bandwidth: a bending element spans dofs 4(i−1) … 4(i+1)+2
+constexpr double kTwoPi = 6.283185307179586476925286766559;
+constexpr double kMaxStrainJump = 2e-4;  // largest growth of max edge strain accepted per step
+
+using Vec8 = Eigen::Matrix<double, 8, 1>;
+using Mat8 = Eigen::Matrix<double, 8, 8>;
+using Vec11 = Eigen::Matrix<double, 11, 1>;
+using Mat11 = Eigen::Matrix<double, 11, 11>;
+
+Mat3 skew(const Vec3& a) {
+  Mat3 m;
+  m << 0.0, -a.z(), a.y(), a.z(), 0.0, -a.x(), -a.y(), a.x(), 0.0;
+  return m;
+}
+
+// Parallel transport of v by the rotation taking unit a to unit b about a × b
+// (Bergou et al. 2008 §4.2). Identity for a = b; left unchanged for a = −b (undefined).
+Vec3 parallel_transport(const Vec3& a, const Vec3& b, const Vec3& v) {
+  const Vec3 w = a.cross(b);
+  const double c = a.dot(b);
+  if (1.0 + c < 1e-14) return v;
+  return c * v + w.cross(v) + (w.dot(v) / (1.0 + c)) * w;
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------
+// Workspace: CHOLMOD objects and scratch, allocated once per session.
+struct RodWorkspace {
+  cholmod_common cc{};
+  bool started = false;
+  cholmod_sparse* A = nullptr;   // system matrix, upper band (stype = 1), fixed pattern
+  cholmod_factor* L = nullptr;   // symbolic analysis once, numeric factor every step
+  cholmod_dense* B = nullptr;    // right-hand side
+  cholmod_dense* X = nullptr;    // solution (reused by cholmod_solve2)
+  cholmod_dense* Y = nullptr;    // cholmod_solve2 workspace
+  cholmod_dense* E = nullptr;    // cholmod_solve2 workspace
+  int n = 0;
+  std::vector<int> col_first_row;  // max(0, c − kBand) per column
+  std::vector<double> H;           // elastic Hessian in the band layout of A
+  std::vector<double> Hv, grad, qdot, mdiag, fext, dfric;
+  std::vector<double> dv_fixed;
+  std::vector<std::uint8_t> fixed;
+  std::vector<Vec3> e, t, m1, m2;  // per edge
+  std::vector<double> len;
+  // backup of the physical state for the substep fallback
+  std::vector<Vec3> bx, bv, bd1, bt;
+  std::vector<double> btheta, bomega, bref, brelease;
+  double btime = 0.0;
+  RodInput binput;
+
+  ~RodWorkspace() {
+    if (!started) return;
+    if (A) cholmod_free_sparse(&A, &cc);
+    if (L) cholmod_free_factor(&L, &cc);
+    if (B) cholmod_free_dense(&B, &cc);
+    if (X) cholmod_free_dense(&X, &cc);
+    if (Y) cholmod_free_dense(&Y, &cc);
+    if (E) cholmod_free_dense(&E, &cc);
+    cholmod_finish(&cc);
+  }
+  int index(int r, int c) const {  // r ≤ c, |r − c| ≤ kBand
+    return static_cast<int*>(A->p)[c] + (r - col_first_row[c]);
+  }
+};
+
+void ContactSet::resize(int n_nodes) {
+  force.assign(static_cast<size_t>(std::max(n_nodes, 0)), Vec3::Zero());
+  stiffness.assign(static_cast<size_t>(std::max(n_nodes, 0)), Mat3::Zero());
+  normal.assign(static_cast<size_t>(std::max(n_nodes, 0)), Vec3::Zero());
+}
+void ContactSet::clear() {
+  std::fill(force.begin(), force.end(), Vec3::Zero());
+  std::fill(stiffness.begin(), stiffness.end(), Mat3::Zero());
+  std::fill(normal.begin(), normal.end(), Vec3::Zero());
+}
+
+RodState::RodState() = default;
+RodState::~RodState() = default;
+RodState::RodState(RodState&&) noexcept = default;
+RodState& RodState::operator=(RodState&&) noexcept = default;
+RodState& RodState::operator=(const RodState& o) {
+  if (this == &o) return *this;
+  x = o.x;  // same sizes: std::vector reuses its storage
+  v = o.v;
+  theta = o.theta;
+  omega = o.omega;
+  d1 = o.d1;
+  tangent = o.tangent;
+  ref_twist = o.ref_twist;
+  kappa_release = o.kappa_release;
+  input = o.input;
+  time = o.time;
+  counters = o.counters;
+  return *this;
+}
+
+// ---------------------------------------------------------------------------------
+// Model checks and helpers.
+
+void check_rod_model(const RodModel& m, const char* where) {
+  const std::string w(where);
+  auto bad = [&](const std::string& field, const std::string& found, const std::string& expected) {
+    throw InputError(w + ": field '" + field + "'", found, expected);
+  };
+  if (m.n_nodes < 3) bad("n_nodes", std::to_string(m.n_nodes), "at least 3 nodes");
+  const size_t N = static_cast<size_t>(m.n_nodes), Ne = N - 1;
+  if (!(m.dt > 0.0) || !std::isfinite(m.dt)) bad("dt", std::to_string(m.dt), "a positive time step");
+  auto sized = [&](const char* f, size_t got, size_t want) {
+    if (got != want) bad(f, "size " + std::to_string(got), "size " + std::to_string(want));
+  };
+  sized("arclength", m.arclength.size(), N);
+  sized("rest_length", m.rest_length.size(), Ne);
+  sized("EA", m.EA.size(), Ne);
+  sized("EI", m.EI.size(), Ne);
+  sized("GJ", m.GJ.size(), Ne);
+  sized("radius", m.radius.size(), Ne);
+  sized("kappa_bar", m.kappa_bar.size(), N);
+  sized("mass", m.mass.size(), N);
+  sized("inertia", m.inertia.size(), Ne);
+  auto positive = [&](const char* f, const std::vector<double>& a) {
+    for (size_t k = 0; k < a.size(); ++k)
+      if (!(a[k] > 0.0) || !std::isfinite(a[k]))
+        bad(std::string(f) + "[" + std::to_string(k) + "]", std::to_string(a[k]), "a positive finite value");
+  };
+  positive("rest_length", m.rest_length);
+  positive("EA", m.EA);
+  positive("EI", m.EI);
+  positive("GJ", m.GJ);
+  positive("radius", m.radius);
+  positive("mass", m.mass);
+  positive("inertia", m.inertia);
+  for (size_t k = 0; k < N; ++k)
+    if (!m.kappa_bar[k].allFinite()) bad("kappa_bar[" + std::to_string(k) + "]", "NaN/inf", "finite values");
+  for (size_t k = 0; k + 1 < N; ++k)
+    if (std::abs(m.arclength[k + 1] - m.arclength[k] - m.rest_length[k]) > 1e-9 * m.length())
+      bad("arclength", "inconsistent with rest_length at node " + std::to_string(k + 1),
+          "arclength[k+1] − arclength[k] = rest_length[k]");
+  for (double a : {m.alpha, m.beta, m.torsional_drag, m.friction_mu})
+    if (!(a >= 0.0) || !std::isfinite(a)) bad("damping/friction", std::to_string(a), "non-negative finite values");
+  if (!(m.friction_velocity > 0.0)) bad("friction_velocity", std::to_string(m.friction_velocity), "> 0");
+  if (!m.entry_point.allFinite()) bad("entry_point", "NaN/inf", "a finite point");
+  if (!m.entry_direction.allFinite() || std::abs(m.entry_direction.norm() - 1.0) > 1e-9)
+    bad("entry_direction", "norm " + std::to_string(m.entry_direction.norm()), "a unit vector");
+  if (!m.frame_up.allFinite() || std::abs(m.frame_up.norm() - 1.0) > 1e-9 ||
+      std::abs(m.frame_up.dot(m.entry_direction)) > 1e-9)
+    bad("frame_up", "not a unit vector ⊥ entry_direction", "a unit vector orthogonal to entry_direction");
+  if (m.max_substep_halvings < 0 || m.max_substep_halvings > 12)
+    bad("max_substep_halvings", std::to_string(m.max_substep_halvings), "0 … 12");
+}
+
+double clamp_insertion(const RodModel& m, double d) {
+  const double dmax = m.length() - m.arclength[1];
+  if (!(d >= 0.0)) return 0.0;  // also NaN → 0
+  return std::min(d, dmax);
+}
+
+int sheath_held_nodes(const RodModel& m, double insertion_m) {
+  const double cut = m.length() - clamp_insertion(m, insertion_m) + 1e-12 * m.length();
+  int k = 0;
+  while (k < m.n_nodes && m.arclength[static_cast<size_t>(k)] <= cut) ++k;
+  return k;
+}
+
+void update_rest_curvature_release(const RodModel& m, RodState& s, double insertion_m) {
+  // Fraction of node i's Voronoi region [s_i − |ē_{i−1}|/2, s_i + |ē_i|/2] that is out of
+  // the sheath: a pre-shaped tip regains its curvature continuously as it is pushed out.
+  const double cut = m.length() - clamp_insertion(m, insertion_m);
+  for (int i = 1; i + 1 < m.n_nodes; ++i) {
+    const size_t ii = static_cast<size_t>(i);
+    const double lo = m.arclength[ii] - 0.5 * m.rest_length[ii - 1];
+    const double hi = m.arclength[ii] + 0.5 * m.rest_length[ii];
+    s.kappa_release[ii] = std::clamp((hi - cut) / (hi - lo), 0.0, 1.0);
+  }
+}
+
+void material_frame(const RodState& s, int edge, Vec3& m1, Vec3& m2) {
+  const size_t e = static_cast<size_t>(edge);
+  const Vec3 d2 = s.tangent[e].cross(s.d1[e]);
+  const double c = std::cos(s.theta[e]), sn = std::sin(s.theta[e]);
+  m1 = c * s.d1[e] + sn * d2;
+  m2 = -sn * s.d1[e] + c * d2;
+}
+
+// ---------------------------------------------------------------------------------
+// Elements. Every element writes a local gradient and Hessian over a contiguous block
+// of dofs starting at `base` (size 11 for bending/twist, 7 for stretch).
+
+namespace {
+
+struct EdgeGeom {
+  const std::vector<Vec3>* e;
+  const std::vector<Vec3>* t;
+  const std::vector<Vec3>* m1;
+  const std::vector<Vec3>* m2;
+  const std::vector<double>* len;
+};
+
+void compute_edges(const RodState& s, std::vector<Vec3>& e, std::vector<Vec3>& t, std::vector<Vec3>& m1,
+                   std::vector<Vec3>& m2, std::vector<double>& len) {
+  const size_t Ne = s.theta.size();
+  for (size_t k = 0; k < Ne; ++k) {
+    e[k] = s.x[k + 1] - s.x[k];
+    len[k] = e[k].norm();
+    t[k] = e[k] / len[k];
+    // frames belong to s.tangent (== t after rod_update_frames)
+    const Vec3 d2 = s.tangent[k].cross(s.d1[k]);
+    const double c = std::cos(s.theta[k]), sn = std::sin(s.theta[k]);
+    m1[k] = c * s.d1[k] + sn * d2;
+    m2[k] = -sn * s.d1[k] + c * d2;
+  }
+}
+
+// Stretch of edge k (VERIFICATION A): E = ½ EA (|e|/|ē| − 1)² |ē|.
+// ∂E/∂e = EA ε t; ∂²E/∂e² = (EA/|ē|) t tᵀ + (EA ε/|e|)(I − t tᵀ), ε = |e|/|ē| − 1.
+double stretch_element(const RodModel& m, const EdgeGeom& g, int k, bool hess, Vec11& G, Mat11& H) {
+  const size_t kk = static_cast<size_t>(k);
+  const double lb = m.rest_length[kk], l = (*g.len)[kk], EA = m.EA[kk];
+  const Vec3& t = (*g.t)[kk];
+  const double eps = l / lb - 1.0;
+  const Vec3 ge = EA * eps * t;
+  G.setZero();
+  G.segment<3>(0) = -ge;
+  G.segment<3>(4) = ge;
+  if (hess) {
+    H.setZero();
+    const Mat3 tt = t * t.transpose();
+    const Mat3 He = (EA / lb) * tt + (EA * eps / l) * (Mat3::Identity() - tt);
+    H.block<3, 3>(0, 0) = He;
+    H.block<3, 3>(4, 4) = He;
+    H.block<3, 3>(0, 4) = -He;
+    H.block<3, 3>(4, 0) = -He;
+  }
+  return 0.5 * EA * eps * eps * lb;
+}
+
+// Hessian of s = w·κb for κb = 2 (e0×e1)/D, D = |ē0||ē1| + e0·e1, over (e0, e1):
+// s = N/D with N = 2 w·(e0×e1) bilinear, D bilinear (quotient rule twice).
+Eigen::Matrix<double, 6, 6> kappa_hessian(const Vec3& e0, const Vec3& e1, double D, const Vec3& w) {
+  Eigen::Matrix<double, 6, 1> gN, gD;
+  gN.head<3>() = 2.0 * e1.cross(w);
+  gN.tail<3>() = 2.0 * w.cross(e0);
+  gD.head<3>() = e1;
+  gD.tail<3>() = e0;
+  const double N = 2.0 * w.dot(e0.cross(e1));
+  Eigen::Matrix<double, 6, 6> HN = Eigen::Matrix<double, 6, 6>::Zero(), HD = Eigen::Matrix<double, 6, 6>::Zero();
+  const Mat3 sw = skew(w);
+  HN.block<3, 3>(0, 3) = -2.0 * sw;
+  HN.block<3, 3>(3, 0) = 2.0 * sw;
+  HD.block<3, 3>(0, 3) = Mat3::Identity();
+  HD.block<3, 3>(3, 0) = Mat3::Identity();
+  return HN / D - (gN * gD.transpose() + gD * gN.transpose()) / (D * D) - (N / (D * D)) * HD +
+         (2.0 * N / (D * D * D)) * (gD * gD.transpose());
+}
+
+// Bending and twist at interior node i (1 … N−2), over local variables
+// v = (e0, e1, θ0, θ1), e0 = x_i − x_{i−1}, e1 = x_{i+1} − x_i, then mapped onto the
+// contiguous dof block (x_{i−1}, θ_{i−1}, x_i, θ_i, x_{i+1}) starting at 4(i−1).
+//
+// Bending (Bergou 2008 eq. (5) with l̄ = |ē0| + |ē1|): E = Σ_j EI_j/(2 l̄) |ω^j − ω̄|²,
+// ω^j = (κb·m2^j, −κb·m1^j). Each component is f = κb·u with u a material director.
+// Derivatives of u at the current (anchor) configuration, with the reference frame
+// parallel-transported from tangent a: u(e, θ) = R(a × t(e)) R_a(θ) u_a (the transport
+// is the rotation by a × t to second order), so with φ = a×δe/ℓ and
+// φ₂ = −(a·δe)(a×δe)/ℓ²:
+//   ∂u/∂e = −[u]×[a]×/ℓ,  ∂u/∂θ = a×u,  ∂²u/∂θ² = −u,
+//   κb·∂²u/∂e² = (a gᵀ + g aᵀ + [a]×ᵀ(sym(κb uᵀ) − (κb·u) I)[a]×)/ℓ²,  g = a×(u×κb),
+//   κb·∂²u/∂e∂θ = −a×((a×u)×κb)/ℓ.
+// Twist (Bergou 2008 §4.2.2, 2010 appendix): E = GJ m²/l̄, m = θ1 − θ0 + m_ref with
+// ∂m_ref/∂e_j = κb_g/(2|e_j|), κb_g = 2 t0×t1/(1 + t0·t1). Its Hessian is the symmetric
+// part of the derivative of that gradient (the antisymmetric rest is the holonomy of
+// parallel transport, which the anchored frame does not see).
+double bend_twist_element(const RodModel& m, const RodState& s, const EdgeGeom& g, int i, bool hess,
+                          Vec11& G11, Mat11& H11, double* e_bend, double* e_twist) {
+  const size_t ii = static_cast<size_t>(i);
+  const Vec3& e0 = (*g.e)[ii - 1];
+  const Vec3& e1 = (*g.e)[ii];
+  const double lb0 = m.rest_length[ii - 1], lb1 = m.rest_length[ii];
+  const double lbar = lb0 + lb1;
+  const double D = lb0 * lb1 + e0.dot(e1);
+  const Vec3 kb = 2.0 * e0.cross(e1) / D;
+  const Mat3 dk0 = (-2.0 * skew(e1) - kb * e1.transpose()) / D;
+  const Mat3 dk1 = (2.0 * skew(e0) - kb * e0.transpose()) / D;
+
+  Vec8 g8 = Vec8::Zero();
+  Mat8 H8 = Mat8::Zero();
+  Vec3 wsum = Vec3::Zero();
+  double Eb = 0.0;
+  for (int j = 0; j < 2; ++j) {
+    const size_t ej = ii - 1 + static_cast<size_t>(j);
+    const Vec3& a = (*g.t)[ej];
+    const double l = (*g.len)[ej];
+    const double c = m.EI[ej] / lbar;
+    const Mat3 sa = skew(a);
+    Vec3 wj = Vec3::Zero();
+    for (int comp = 0; comp < 2; ++comp) {
+      const Vec3 u = comp == 0 ? Vec3((*g.m2)[ej]) : Vec3(-(*g.m1)[ej]);
+      const double f = kb.dot(u);
+      const double r = f - s.kappa_release[ii] * m.kappa_bar[ii](comp);
+      Eb += 0.5 * c * r * r;
+      Vec8 gf;
+      gf.segment<3>(0) = dk0.transpose() * u;
+      gf.segment<3>(3) = dk1.transpose() * u;
+      gf.segment<3>(3 * j) -= a.cross(u.cross(kb)) / l;  // (∂u/∂e_j)ᵀ κb = −a×(u×κb)/ℓ
+      gf(6 + j) = kb.dot(a.cross(u));                    // κb·∂u/∂θ_j
+      gf(7 - j) = 0.0;
+      g8 += c * r * gf;
+      if (!hess) continue;
+      H8 += c * gf * gf.transpose();
+      wj += (c * r) * u;
+    }
+    if (!hess) continue;
+    // Every remaining term is linear in u, so both components of edge j are done at
+    // once with u → w_j = Σ_comp c r u (the weights c r folded in).
+    const Vec3& u = wj;
+    wsum += u;
+    const Mat3 Gu = -skew(u) * sa / l;  // Σ c r ∂u/∂e_j
+    const Vec3 au = a.cross(u);         // Σ c r ∂u/∂θ_j
+    // cross terms J_κᵀ J_u + J_uᵀ J_κ
+    Eigen::Matrix<double, 6, 3> JkG;
+    JkG.topRows<3>() = dk0.transpose() * Gu;
+    JkG.bottomRows<3>() = dk1.transpose() * Gu;
+    Eigen::Matrix<double, 6, 1> Jkau;
+    Jkau.head<3>() = dk0.transpose() * au;
+    Jkau.tail<3>() = dk1.transpose() * au;
+    H8.block<6, 3>(0, 3 * j) += JkG;
+    H8.block<3, 6>(3 * j, 0) += JkG.transpose();
+    H8.block<6, 1>(0, 6 + j) += Jkau;
+    H8.block<1, 6>(6 + j, 0) += Jkau.transpose();
+    // κb·∂²u
+    const Vec3 gg = a.cross(u.cross(kb));
+    const Mat3 symku = 0.5 * (kb * u.transpose() + u * kb.transpose()) - kb.dot(u) * Mat3::Identity();
+    H8.block<3, 3>(3 * j, 3 * j) += (a * gg.transpose() + gg * a.transpose() + sa.transpose() * symku * sa) / (l * l);
+    H8(6 + j, 6 + j) += -kb.dot(u);
+    const Vec3 mix = -a.cross(au.cross(kb)) / l;
+    H8.block<3, 1>(3 * j, 6 + j) += mix;
+    H8.block<1, 3>(6 + j, 3 * j) += mix.transpose();
+  }
+  if (hess) H8.topLeftCorner<6, 6>() += kappa_hessian(e0, e1, D, wsum);
+
+  // Twist.
+  double Et = 0.0;
+  {
+    const Vec3& t0 = (*g.t)[ii - 1];
+    const Vec3& t1 = (*g.t)[ii];
+    const double l0 = (*g.len)[ii - 1], l1 = (*g.len)[ii];
+    const double chi = 1.0 + t0.dot(t1);
+    const Vec3 kbg = 2.0 * t0.cross(t1) / chi;
+    const double GJ = 0.5 * (m.GJ[ii - 1] + m.GJ[ii]);
+    const double mt = s.theta[ii] - s.theta[ii - 1] + s.ref_twist[ii];
+    const double c = 2.0 * GJ / lbar;
+    Et = GJ * mt * mt / lbar;
+    Vec8 gm;
+    gm.segment<3>(0) = kbg / (2.0 * l0);
+    gm.segment<3>(3) = kbg / (2.0 * l1);
+    gm(6) = -1.0;
+    gm(7) = 1.0;
+    g8 += c * mt * gm;
+    if (hess) {
+      const Mat3 P0 = Mat3::Identity() - t0 * t0.transpose();
+      const Mat3 P1 = Mat3::Identity() - t1 * t1.transpose();
+      const Mat3 dkg0 = (-2.0 * skew(t1) * P0 - kbg * (t1.transpose() * P0)) / (chi * l0);
+      const Mat3 dkg1 = (2.0 * skew(t0) * P1 - kbg * (t0.transpose() * P1)) / (chi * l1);
+      Eigen::Matrix<double, 6, 6> J;
+      J.block<3, 3>(0, 0) = dkg0 / (2.0 * l0) - kbg * t0.transpose() / (2.0 * l0 * l0);
+      J.block<3, 3>(0, 3) = dkg1 / (2.0 * l0);
+      J.block<3, 3>(3, 0) = dkg0 / (2.0 * l1);
+      J.block<3, 3>(3, 3) = dkg1 / (2.0 * l1) - kbg * t1.transpose() / (2.0 * l1 * l1);
+      H8 += c * gm * gm.transpose();
+      H8.topLeftCorner<6, 6>() += (c * mt * 0.5) * (J + J.transpose());
+    }
+  }
+
+  // Map (e0, e1, θ0, θ1) → (x_{i−1}, θ_{i−1}, x_i, θ_i, x_{i+1}).
+  G11.segment<3>(0) = -g8.segment<3>(0);
+  G11(3) = g8(6);
+  G11.segment<3>(4) = g8.segment<3>(0) - g8.segment<3>(3);
+  G11(7) = g8(7);
+  G11.segment<3>(8) = g8.segment<3>(3);
+  if (hess) {
+    // H11 = Tᵀ H8 T with e0 = x_i − x_{i−1}, e1 = x_{i+1} − x_i (T: ±identity blocks).
+    const Mat3 A = H8.block<3, 3>(0, 0), B = H8.block<3, 3>(0, 3), C = H8.block<3, 3>(3, 3);
+    const Vec3 p0 = H8.block<3, 1>(0, 6), p1 = H8.block<3, 1>(0, 7);
+    const Vec3 q0 = H8.block<3, 1>(3, 6), q1 = H8.block<3, 1>(3, 7);
+    H11.block<3, 3>(0, 0) = A;
+    H11.block<3, 3>(0, 4) = -A + B;
+    H11.block<3, 3>(0, 8) = -B;
+    H11.block<3, 3>(4, 4) = A - B - B.transpose() + C;
+    H11.block<3, 3>(4, 8) = B - C;
+    H11.block<3, 3>(8, 8) = C;
+    H11.block<3, 3>(4, 0) = H11.block<3, 3>(0, 4).transpose();
+    H11.block<3, 3>(8, 0) = H11.block<3, 3>(0, 8).transpose();
+    H11.block<3, 3>(8, 4) = H11.block<3, 3>(4, 8).transpose();
+    const Vec3 x0t0 = -p0, x1t0 = p0 - q0, x2t0 = q0;
+    const Vec3 x0t1 = -p1, x1t1 = p1 - q1, x2t1 = q1;
+    H11.block<3, 1>(0, 3) = x0t0;
+    H11.block<3, 1>(4, 3) = x1t0;
+    H11.block<3, 1>(8, 3) = x2t0;
+    H11.block<3, 1>(0, 7) = x0t1;
+    H11.block<3, 1>(4, 7) = x1t1;
+    H11.block<3, 1>(8, 7) = x2t1;
+    H11.block<1, 3>(3, 0) = x0t0.transpose();
+    H11.block<1, 3>(3, 4) = x1t0.transpose();
+    H11.block<1, 3>(3, 8) = x2t0.transpose();
+    H11.block<1, 3>(7, 0) = x0t1.transpose();
+    H11.block<1, 3>(7, 4) = x1t1.transpose();
+    H11.block<1, 3>(7, 8) = x2t1.transpose();
+    H11(3, 3) = H8(6, 6);
+    H11(3, 7) = H8(6, 7);
+    H11(7, 3) = H8(7, 6);
+    H11(7, 7) = H8(7, 7);
+  }
+  if (e_bend) *e_bend = Eb;
+  if (e_twist) *e_twist = Et;
+  return Eb + Et;
+}
+
+// Runs every element; sink(base, size, G, H) receives local blocks.
+template <class Sink>
+RodEnergy for_each_element(const RodModel& m, const RodState& s, const EdgeGeom& g, bool hess, Sink&& sink) {
+  RodEnergy E;
+  Vec11 G;
+  Mat11 H;
+  for (int k = 0; k < m.n_edges(); ++k) {
+    E.stretch += stretch_element(m, g, k, hess, G, H);
+    sink(4 * k, 7, G, H);
+  }
+  for (int i = 1; i + 1 < m.n_nodes; ++i) {
+    double eb = 0.0, et = 0.0;
+    bend_twist_element(m, s, g, i, hess, G, H, &eb, &et);
+    E.bend += eb;
+    E.twist += et;
+    sink(4 * (i - 1), 11, G, H);
+  }
+  return E;
+}
+
+struct LocalEdges {
+  std::vector<Vec3> e, t, m1, m2;
+  std::vector<double> len;
+  explicit LocalEdges(size_t n) : e(n), t(n), m1(n), m2(n), len(n) {}
+  EdgeGeom geom() const { return {&e, &t, &m1, &m2, &len}; }
+};
+
+}  // namespace
+
+RodEnergy rod_energy(const RodModel& m, const RodState& s) {
+  LocalEdges le(static_cast<size_t>(m.n_edges()));
+  compute_edges(s, le.e, le.t, le.m1, le.m2, le.len);
+  return for_each_element(m, s, le.geom(), false, [](int, int, const Vec11&, const Mat11&) {});
+}
+
+double rod_kinetic_energy(const RodModel& m, const RodState& s) {
+  double K = 0.0;
+  for (size_t k = 0; k < s.x.size(); ++k) K += 0.5 * m.mass[k] * s.v[k].squaredNorm();
+  for (size_t k = 0; k < s.theta.size(); ++k) K += 0.5 * m.inertia[k] * s.omega[k] * s.omega[k];
+  return K;
+}
+
+void rod_gradient(const RodModel& m, const RodState& s, std::span<double> grad) {
+  LocalEdges le(static_cast<size_t>(m.n_edges()));
+  compute_edges(s, le.e, le.t, le.m1, le.m2, le.len);
+  std::fill(grad.begin(), grad.end(), 0.0);
+  for_each_element(m, s, le.geom(), false, [&](int base, int size, const Vec11& G, const Mat11&) {
+    for (int a = 0; a < size; ++a) grad[static_cast<size_t>(base + a)] += G(a);
+  });
+}
+
+Eigen::MatrixXd rod_hessian_dense(const RodModel& m, const RodState& s) {
+  LocalEdges le(static_cast<size_t>(m.n_edges()));
+  compute_edges(s, le.e, le.t, le.m1, le.m2, le.len);
+  Eigen::MatrixXd Hd = Eigen::MatrixXd::Zero(m.n_dofs(), m.n_dofs());
+  for_each_element(m, s, le.geom(), true, [&](int base, int size, const Vec11&, const Mat11& H) {
+    Hd.block(base, base, size, size) += H.topLeftCorner(size, size);
+  });
+  return Hd;
+}
+
+void rod_update_frames(const RodModel& m, RodState& s) {
+  const size_t Ne = static_cast<size_t>(m.n_edges());
+  for (size_t k = 0; k < Ne; ++k) {
+    const Vec3 e = s.x[k + 1] - s.x[k];
+    const double l = e.norm();
+    if (!(l > 0.0)) continue;
+    const Vec3 t = e / l;
+    Vec3 d = parallel_transport(s.tangent[k], t, s.d1[k]);  // time-parallel transport
+    d -= d.dot(t) * t;
+    const double dn = d.norm();
+    if (dn > 0.0) s.d1[k] = d / dn;
+    s.tangent[k] = t;
+  }
+  // Reference twist: angle about t_i from the space-parallel transport of d1_{i−1} to d1_i,
+  // kept continuous in time (Bergou 2010 §5).
+  for (size_t i = 1; i < Ne; ++i) {
+    const Vec3 u = parallel_transport(s.tangent[i - 1], s.tangent[i], s.d1[i - 1]);
+    const double ang = std::atan2(s.tangent[i].dot(u.cross(s.d1[i])), u.dot(s.d1[i]));
+    const double old = s.ref_twist[i];
+    s.ref_twist[i] = old + std::remainder(ang - old, kTwoPi);
+  }
+}
+
+// ---------------------------------------------------------------------------------
+// State construction and the step.
+
+RodState make_rod_state(const RodModel& m, const RodInput& input) {
+  check_rod_model(m);
+  RodState s;
+  const size_t N = static_cast<size_t>(m.n_nodes), Ne = N - 1;
+  const double d = clamp_insertion(m, input.insertion_m);
+  s.x.resize(N);
+  s.v.assign(N, Vec3::Zero());
+  for (size_t k = 0; k < N; ++k) s.x[k] = m.entry_point + (m.arclength[k] - (m.length() - d)) * m.entry_direction;
+  const double rot = std::isfinite(input.rotation_rad) ? input.rotation_rad : 0.0;
+  s.theta.assign(Ne, rot);
+  s.omega.assign(Ne, 0.0);
+  s.d1.assign(Ne, m.frame_up);
+  s.tangent.assign(Ne, m.entry_direction);
+  s.ref_twist.assign(N, 0.0);
+  s.kappa_release.assign(N, 0.0);
+  update_rest_curvature_release(m, s, d);
+  s.input = {d, rot};
+
+  auto w = std::make_unique<RodWorkspace>();
+  const int n = m.n_dofs();
+  w->n = n;
+  cholmod_start(&w->cc);
+  w->started = true;
+  w->cc.print = 0;  // no I/O from the step
+  w->cc.error_handler = nullptr;
+  w->cc.supernodal = CHOLMOD_SIMPLICIAL;  // faster than supernodal on banded systems (REFERENCES.md)
+  w->cc.final_ll = 0;                     // LDLᵀ
+  w->cc.nmethods = 1;
+  w->cc.method[0].ordering = CHOLMOD_NATURAL;  // the band is already optimal: no fill
+  w->cc.postorder = 0;                         // keep the identity permutation (no A(p,p) copy)
+  w->col_first_row.resize(static_cast<size_t>(n));
+  size_t nnz = 0;
+  for (int c = 0; c < n; ++c) {
+    w->col_first_row[static_cast<size_t>(c)] = std::max(0, c - kBand);
+    nnz += static_cast<size_t>(c - std::max(0, c - kBand) + 1);
+  }
+  w->A = cholmod_allocate_sparse(static_cast<size_t>(n), static_cast<size_t>(n), nnz, 1, 1, 1, CHOLMOD_REAL, &w->cc);
+  if (!w->A) throw InputError("rod workspace", "CHOLMOD could not allocate the system", "enough memory");
+  int* Ap = static_cast<int*>(w->A->p);
+  int* Ai = static_cast<int*>(w->A->i);
+  double* Ax = static_cast<double*>(w->A->x);
+  int pos = 0;
+  for (int c = 0; c < n; ++c) {
+    Ap[c] = pos;
+    for (int r = std::max(0, c - kBand); r <= c; ++r) {
+      Ai[pos] = r;
+      Ax[pos] = (r == c) ? 1.0 : 0.0;
+      ++pos;
+    }
+  }
+  Ap[n] = pos;
+  w->L = cholmod_analyze(w->A, &w->cc);  // symbolic analysis, once per session
+  if (!w->L) throw InputError("rod workspace", "CHOLMOD symbolic analysis failed", "a valid band pattern");
+  // Four right-hand-side columns (only the first is used): cholmod_solve2 (SuiteSparse
+  // 5.12) shrinks its Y workspace to the column count and reallocates it on the next call
+  // unless there are at least four columns — measured: 2 mallocs per solve with 1 column,
+  // none with 4 (test_rod_driving NoAllocationInSteadyStateSteps).
+  w->B = cholmod_zeros(static_cast<size_t>(n), 4, CHOLMOD_REAL, &w->cc);
+  w->H.assign(nnz, 0.0);
+  for (auto* vec : {&w->Hv, &w->grad, &w->qdot, &w->mdiag, &w->fext, &w->dfric, &w->dv_fixed})
+    vec->assign(static_cast<size_t>(n), 0.0);
+  w->fixed.assign(static_cast<size_t>(n), 0);
+  w->e.resize(Ne);
+  w->t.resize(Ne);
+  w->m1.resize(Ne);
+  w->m2.resize(Ne);
+  w->len.resize(Ne);
+  w->bx = s.x;
+  w->bv = s.v;
+  w->bd1 = s.d1;
+  w->bt = s.tangent;
+  w->btheta = s.theta;
+  w->bomega = s.omega;
+  w->bref = s.ref_twist;
+  w->brelease = s.kappa_release;
+  for (size_t k = 0; k < N; ++k)
+    for (int c = 0; c < 3; ++c) w->mdiag[4 * k + static_cast<size_t>(c)] = m.mass[k];
+  for (size_t k = 0; k < Ne; ++k) w->mdiag[4 * k + 3] = m.inertia[k];
+  s.work = std::move(w);
+  // First factorisation and solve allocate CHOLMOD's numeric factor and solve workspace,
+  // so that steady-state steps do not.
+  {
+    RodWorkspace& W = *s.work;
+    cholmod_factorize(W.A, W.L, &W.cc);
+    cholmod_solve2(CHOLMOD_A, W.L, W.B, nullptr, &W.X, nullptr, &W.Y, &W.E, &W.cc);
+  }
+  return s;
+}
+
+namespace {
+
+void backup(RodState& s) {
+  RodWorkspace& w = *s.work;
+  std::copy(s.x.begin(), s.x.end(), w.bx.begin());
+  std::copy(s.v.begin(), s.v.end(), w.bv.begin());
+  std::copy(s.d1.begin(), s.d1.end(), w.bd1.begin());
+  std::copy(s.tangent.begin(), s.tangent.end(), w.bt.begin());
+  std::copy(s.theta.begin(), s.theta.end(), w.btheta.begin());
+  std::copy(s.omega.begin(), s.omega.end(), w.bomega.begin());
+  std::copy(s.ref_twist.begin(), s.ref_twist.end(), w.bref.begin());
+  std::copy(s.kappa_release.begin(), s.kappa_release.end(), w.brelease.begin());
+  w.btime = s.time;
+  w.binput = s.input;
+}
+
+void restore(RodState& s) {
+  RodWorkspace& w = *s.work;
+  std::copy(w.bx.begin(), w.bx.end(), s.x.begin());
+  std::copy(w.bv.begin(), w.bv.end(), s.v.begin());
+  std::copy(w.bd1.begin(), w.bd1.end(), s.d1.begin());
+  std::copy(w.bt.begin(), w.bt.end(), s.tangent.begin());
+  std::copy(w.btheta.begin(), w.btheta.end(), s.theta.begin());
+  std::copy(w.bomega.begin(), w.bomega.end(), s.omega.begin());
+  std::copy(w.bref.begin(), w.bref.end(), s.ref_twist.begin());
+  std::copy(w.brelease.begin(), w.brelease.end(), s.kappa_release.begin());
+  s.time = w.btime;
+  s.input = w.binput;
+}
+
+// One implicit-Euler substep of size h towards the (already clamped) command `in`.
+// reg > 0 adds reg·diag(A) (counted fallback). Returns false when the factorisation
+// is not positive definite or the result is not finite (state then partly updated:
+// the caller restores it).
+bool substep(const RodModel& m, RodState& s, const RodInput& in, const ContactSet* contacts, double h,
+             double reg, bool check_strain) {
+  RodWorkspace& w = *s.work;
+  const size_t N = static_cast<size_t>(m.n_nodes), Ne = N - 1;
+  const size_t n = static_cast<size_t>(w.n);
+  double* Ax = static_cast<double*>(w.A->x);
+  const size_t nnz = w.H.size();
+
+  // (x, θ, d1) => edge geometry and material frames
+  compute_edges(s, w.e, w.t, w.m1, w.m2, w.len);
+  double strain0 = 0.0;
+  for (size_t k = 0; k < Ne; ++k) strain0 = std::max(strain0, std::abs(w.len[k] / m.rest_length[k] - 1.0));
+  // (v, ω) => qdot
+  for (size_t k = 0; k < N; ++k)
+    for (int c = 0; c < 3; ++c) w.qdot[4 * k + static_cast<size_t>(c)] = s.v[k](c);
+  for (size_t k = 0; k < Ne; ++k) w.qdot[4 * k + 3] = s.omega[k];
+
+  // (x, θ, frames) => grad, H (band), Hv
+  std::fill(w.grad.begin(), w.grad.end(), 0.0);
+  std::fill(w.Hv.begin(), w.Hv.end(), 0.0);
+  std::fill(w.H.begin(), w.H.end(), 0.0);
+  const EdgeGeom g{&w.e, &w.t, &w.m1, &w.m2, &w.len};
+  for_each_element(m, s, g, true, [&](int base, int size, const Vec11& G, const Mat11& H) {
+    for (int a = 0; a < size; ++a) {
+      const size_t r = static_cast<size_t>(base + a);
+      w.grad[r] += G(a);
+      double hv = 0.0;
+      for (int b = 0; b < size; ++b) hv += H(a, b) * w.qdot[static_cast<size_t>(base + b)];
+      w.Hv[r] += hv;
+      for (int b = a; b < size; ++b) w.H[static_cast<size_t>(w.index(base + a, base + b))] += H(a, b);
+    }
+  });
+
+  // A = (1 + hα) M + (hβ + h²) H + h D_friction + h D_drag + h² K_contact
+  const double cH = h * m.beta + h * h;
+  for (size_t p = 0; p < nnz; ++p) Ax[p] = cH * w.H[p];
+  std::fill(w.fext.begin(), w.fext.end(), 0.0);
+  std::fill(w.dfric.begin(), w.dfric.end(), 0.0);
+  double* b = static_cast<double*>(w.B->x);
+  for (size_t r = 0; r < n; ++r) {
+    const double mr = w.mdiag[r];
+    Ax[w.index(static_cast<int>(r), static_cast<int>(r))] += (1.0 + h * m.alpha) * mr;
+    // f = −∇E − αMv − βHv;  rhs = h (f + h ∂f/∂x v) = h (f − h H v)
+    b[r] = h * (-w.grad[r] - m.alpha * mr * w.qdot[r] - (m.beta + h) * w.Hv[r]);
+  }
+  for (size_t k = 0; k < Ne; ++k) {  // axial spin drag (torsional viscous friction)
+    const double c = m.torsional_drag * m.rest_length[k];
+    Ax[w.index(static_cast<int>(4 * k + 3), static_cast<int>(4 * k + 3))] += h * c;
+    b[4 * k + 3] -= h * c * s.omega[k];
+  }
+  if (contacts && contacts->force.size() == N) {
+    for (size_t k = 0; k < N; ++k) {
+      const Vec3& f = contacts->force[k];
+      const Mat3& K = contacts->stiffness[k];
+      const Vec3 Kv = K * s.v[k];
+      const int base = static_cast<int>(4 * k);
+      for (int a = 0; a < 3; ++a) {
+        b[4 * k + static_cast<size_t>(a)] += h * (f(a) - h * Kv(a));
+        for (int c = a; c < 3; ++c) Ax[w.index(base + a, base + c)] += h * h * 0.5 * (K(a, c) + K(c, a));
+      }
+      const Vec3& nrm = contacts->normal[k];
+      if (m.friction_mu > 0.0 && nrm.squaredNorm() > 0.0) {
+        // Regularised Coulomb friction: f_t = −μ|f_n| v_t / sqrt(|v_t|² + v_s²) and
+        // its velocity Jacobian −∂f_t/∂v = μ|f_n| (P/σ − v_t v_tᵀ/σ³) P (positive semidefinite).
+        const double fn = std::abs(f.dot(nrm));
+        const Mat3 P = Mat3::Identity() - nrm * nrm.transpose();
+        const Vec3 vt = P * s.v[k];
+        const double vs = m.friction_velocity;
+        const double sig = std::sqrt(vt.squaredNorm() + vs * vs);
+        const double mu_fn = m.friction_mu * fn;
+        const Vec3 ft = -mu_fn * vt / sig;
+        const Mat3 Df = mu_fn * (P / sig - vt * vt.transpose() / (sig * sig * sig)) * P;
+        for (int a = 0; a < 3; ++a) {
+          b[4 * k + static_cast<size_t>(a)] += h * ft(a);
+          for (int c = a; c < 3; ++c) Ax[w.index(base + a, base + c)] += h * 0.5 * (Df(a, c) + Df(c, a));
+        }
+        // The same law on the wire's surface spin: torque on the adjacent edges
+        // (half each), τ = −½ μ|f_n| r (r ω)/sqrt((r ω)² + v_s²).
+        for (int side = 0; side < 2; ++side) {
+          if ((side == 0 && k == 0) || (side == 1 && k == Ne)) continue;
+          const size_t ed = side == 0 ? k - 1 : k;
+          const double r = m.radius[ed];
+          const double vsurf = r * s.omega[ed];
+          const double sg = std::sqrt(vsurf * vsurf + vs * vs);
+          const double tau = -0.5 * mu_fn * r * vsurf / sg;
+          const double dtau = 0.5 * mu_fn * r * r * vs * vs / (sg * sg * sg);
+          b[4 * ed + 3] += h * tau;
+          Ax[w.index(static_cast<int>(4 * ed + 3), static_cast<int>(4 * ed + 3))] += h * dtau;
+        }
+      }
+    }
+  }
+
+  // Sheath: prescribed dofs (Dirichlet rows with known Δv).
+  const double d = in.insertion_m;
+  update_rest_curvature_release(m, s, d);
+  const int held = sheath_held_nodes(m, d);
+  std::fill(w.fixed.begin(), w.fixed.end(), 0);
+  for (int k = 0; k < held; ++k) {
+    const size_t kk = static_cast<size_t>(k);
+    const Vec3 target = m.entry_point + (m.arclength[kk] - (m.length() - d)) * m.entry_direction;
+    const Vec3 vt = (target - s.x[kk]) / h;
+    for (int c = 0; c < 3; ++c) {
+      w.fixed[4 * kk + static_cast<size_t>(c)] = 1;
+      w.dv_fixed[4 * kk + static_cast<size_t>(c)] = vt(c) - s.v[kk](c);
+    }
+    if (k + 1 < held) {
+      w.fixed[4 * kk + 3] = 1;
+      w.dv_fixed[4 * kk + 3] = (in.rotation_rad - s.theta[kk]) / h - s.omega[kk];
+    }
+  }
+  for (size_t j = 0; j < n; ++j) {
+    if (!w.fixed[j]) continue;
+    const int jj = static_cast<int>(j);
+    const double dv = w.dv_fixed[j];
+    for (int r = std::max(0, jj - kBand); r <= std::min(static_cast<int>(n) - 1, jj + kBand); ++r) {
+      if (r == jj) continue;
+      const int idx = r < jj ? w.index(r, jj) : w.index(jj, r);
+      if (!w.fixed[static_cast<size_t>(r)]) b[r] -= Ax[idx] * dv;
+      Ax[idx] = 0.0;
+    }
+    const int dj = w.index(jj, jj);
+    b[j] = Ax[dj] * dv;
+  }
+  if (reg > 0.0)
+    for (size_t r = 0; r < n; ++r) Ax[w.index(static_cast<int>(r), static_cast<int>(r))] *= (1.0 + reg);
+
+  // Numeric factorisation reusing the symbolic one; positive definite iff every pivot of
+  // D (simplicial LDLᵀ stores D on L's diagonal) is positive and finite.
+  cholmod_factorize(w.A, w.L, &w.cc);
+  if (w.cc.status != CHOLMOD_OK && w.cc.status != CHOLMOD_NOT_POSDEF) return false;
+  {
+    const int* Lp = static_cast<const int*>(w.L->p);
+    const double* Lx = static_cast<const double*>(w.L->x);
+    for (size_t j = 0; j < n; ++j) {
+      const double dj = Lx[Lp[j]];
+      if (!(dj > 0.0) || !std::isfinite(dj)) return false;
+    }
+  }
+  if (!cholmod_solve2(CHOLMOD_A, w.L, w.B, nullptr, &w.X, nullptr, &w.Y, &w.E, &w.cc)) return false;
+  const double* dv = static_cast<const double*>(w.X->x);
+  for (size_t r = 0; r < n; ++r)
+    if (!std::isfinite(dv[r])) return false;
+
+  // (Δv) => (v, ω, x, θ); prescribed dofs land exactly on their targets.
+  for (size_t k = 0; k < N; ++k) {
+    for (int c = 0; c < 3; ++c) s.v[k](c) += dv[4 * k + static_cast<size_t>(c)];
+    s.x[k] += h * s.v[k];
+  }
+  for (size_t k = 0; k < Ne; ++k) {
+    s.omega[k] += dv[4 * k + 3];
+    s.theta[k] += h * s.omega[k];
+  }
+  for (int k = 0; k < held; ++k) {
+    const size_t kk = static_cast<size_t>(k);
+    s.x[kk] = m.entry_point + (m.arclength[kk] - (m.length() - d)) * m.entry_direction;
+    if (k + 1 < held) s.theta[kk] = in.rotation_rad;
+  }
+  double strain1 = 0.0;
+  for (size_t k = 0; k < Ne; ++k) {
+    const double l = (s.x[k + 1] - s.x[k]).norm();
+    if (!(l > 0.0)) return false;
+    strain1 = std::max(strain1, std::abs(l / m.rest_length[k] - 1.0));
+  }
+  // A single linearised step that rotates an edge by δφ lengthens it by ≈ δφ²/2 (e.g.
+  // when a pre-shaped tip leaves the sheath). Such a step is redone with substeps.
+  if (check_strain && strain1 - strain0 > kMaxStrainJump) return false;
+  // (x) => reference frames, reference twist
+  rod_update_frames(m, s);
+  for (size_t k = 0; k < N; ++k)
+    if (!s.x[k].allFinite() || !s.v[k].allFinite()) return false;
+  for (size_t k = 0; k < Ne; ++k)
+    if (!std::isfinite(s.theta[k]) || !std::isfinite(s.omega[k]) || !std::isfinite(s.ref_twist[k])) return false;
+  s.time += h;
+  s.input = in;
+  return true;
+}
+
+bool integrate(const RodModel& m, RodState& s, const RodInput& in, const ContactSet* contacts, int halvings,
+               double reg) {
+  const int n_sub = 1 << halvings;
+  const double h = m.dt / n_sub;
+  const RodInput in0 = s.input;
+  for (int q = 1; q <= n_sub; ++q) {
+    const double a = static_cast<double>(q) / n_sub;
+    RodInput iq{in0.insertion_m + a * (in.insertion_m - in0.insertion_m),
+                in0.rotation_rad + a * (in.rotation_rad - in0.rotation_rad)};
+    if (!substep(m, s, iq, contacts, h, reg, false)) return false;
+  }
+  return true;
+}
+
+}  // namespace
+
+void rod_step(const RodModel& m, RodState& s, const RodInput& input_raw, const ContactSet* contacts) {
+  RodInput in{clamp_insertion(m, input_raw.insertion_m),
+              std::isfinite(input_raw.rotation_rad) ? input_raw.rotation_rad : s.input.rotation_rad};
+  backup(s);
+  ++s.counters.steps;
+  for (int k = 0; k <= m.max_substep_halvings; ++k) {
+    if (integrate(m, s, in, contacts, k, 0.0)) {
+      if (k > 0) ++s.counters.substep_retries;
+      return;
+    }
+    restore(s);
+  }
+  // Last resort: diagonal regularisation (extra damping), counted.
+  ++s.counters.substep_retries;
+  for (double reg = 1e-6; reg < 1e3; reg *= 10.0) {
+    if (integrate(m, s, in, contacts, m.max_substep_halvings, reg)) {
+      ++s.counters.regularised;
+      return;
+    }
+    restore(s);
+  }
+  // Never produce a NaN: keep the previous configuration, at rest.
+  ++s.counters.nonfinite_guards;
+  std::fill(s.v.begin(), s.v.end(), Vec3::Zero());
+  std::fill(s.omega.begin(), s.omega.end(), 0.0);
+  s.time += m.dt;
+}
+
+void predict_tip_path(const RodModel& m, const RodState& live, RodState& scratch, const RodInput& rate,
+                      const ContactSet* contacts, std::span<Vec3> tip_path) {
+  scratch = live;
+  const RodInput start = live.input;
+  for (size_t k = 0; k < tip_path.size(); ++k) {
+    const double tk = static_cast<double>(k + 1) * m.dt;
+    rod_step(m, scratch, {start.insertion_m + rate.insertion_m * tk, start.rotation_rad + rate.rotation_rad * tk},
+             contacts);
+    tip_path[k] = scratch.x.back();
+  }
+}
+
+}  // namespace endo::guidewire

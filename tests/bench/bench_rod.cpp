@@ -1,0 +1,63 @@
+// One implicit rod step (forces + Jacobians + CHOLMOD numeric factorisation + solve)
+// at 100, 200 and 400 nodes: a 0.035" angled wire partly inserted into a rigid straight
+// tube, with penalty contacts where it touches (issue 3 target: median ≤ 150 µs at 200
+// nodes, 400 nodes ≤ 2.2 × 200).
+#include <benchmark/benchmark.h>
+
+#include <cmath>
+
+#include "engine/guidewire/device.h"
+#include "engine/guidewire/rod.h"
+
+using namespace endo::guidewire;
+
+namespace {
+
+void tube_contacts(const RodModel& m, const RodState& s, double R, double k, ContactSet& c) {
+  c.clear();
+  for (int i = 0; i < m.n_nodes; ++i) {
+    const Vec3& x = s.x[static_cast<size_t>(i)];
+    if (x.x() <= 0.0) continue;
+    const Vec3 radial(0.0, x.y(), x.z());
+    const double rho = radial.norm();
+    const double pen = rho + m.radius[0] - R;
+    if (pen <= 0.0 || rho == 0.0) continue;
+    const Vec3 n = -radial / rho;
+    c.force[static_cast<size_t>(i)] = k * pen * n;
+    c.stiffness[static_cast<size_t>(i)] = k * n * n.transpose();
+    c.normal[static_cast<size_t>(i)] = n;
+  }
+}
+
+void BM_RodStep(benchmark::State& st) {
+  const int N = static_cast<int>(st.range(0));
+  DeviceParams p;
+  p.name = "bench";
+  p.length = 0.6;
+  p.tip_shape = TipShape::angled;
+  p.tip_angle = 3.14159265358979 / 4;
+  p.tip_bend_radius = 5e-3;
+  p.tip_straight_length = 3e-3;
+  p.tip_length = 0.03;
+  const RodModel m = make_rod_model(p, N, 1e-3, Sheath{});
+  RodState s = make_rod_state(m, {0.0, 0.0});
+  ContactSet c(m.n_nodes);
+  double d = 0.0;
+  for (int k = 0; k < 2000; ++k) {  // 2 s of insertion at 50 mm/s: half the wire inside
+    d += 0.05 * m.dt;
+    tube_contacts(m, s, 2e-3, 2000.0, c);
+    rod_step(m, s, {d, 0.5 * k * m.dt}, &c);
+  }
+  tube_contacts(m, s, 2e-3, 2000.0, c);
+  for (auto _ : st) {
+    rod_step(m, s, s.input, &c);
+    benchmark::DoNotOptimize(s.x.back());
+  }
+  st.counters["substep_retries"] = static_cast<double>(s.counters.substep_retries);
+}
+
+}  // namespace
+
+BENCHMARK(BM_RodStep)->Arg(100)->Arg(200)->Arg(400)->Unit(benchmark::kMicrosecond)->Repetitions(5)->ReportAggregatesOnly(true);
+
+BENCHMARK_MAIN();
