@@ -572,7 +572,9 @@ std::vector<std::string> write_inspection_files(const BakeResult& result, const 
     const auto& br = m.centerline.branches[b];
     std::vector<Vec3> pts;
     for (const auto& p : br.points) pts.push_back(p.position);
-    const std::string name = br.name.empty() ? "branch" + std::to_string(b) : br.name;
+    // Extraction splits a vessel at every junction, so names repeat: the
+    // branch index keeps the file names apart.
+    const std::string name = std::to_string(b) + "-" + (br.name.empty() ? "branch" : br.name);
     write_markups_curve(path("centerline-" + name + ".mrk.json"), pts, name);
   }
   if (result.segmentation) write_mask(*result.segmentation, path("segmentation.nrrd"));

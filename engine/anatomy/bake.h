@@ -129,7 +129,7 @@ std::shared_ptr<const AnatomyModel> load_anatomy_cache(const std::string& path, 
 
 // Inspection exports into `dir` (created if needed): lumen.stl, lumen.obj,
 // wall.vtk (tets; cell arrays layer, volume_mm3), centerline.vtk (radius,
-// curvature, torsion, grade thresholds), centerline-<branch>.mrk.json, and,
+// curvature, torsion, grade thresholds), centerline-<index>-<branch>.mrk.json, and,
 // when present, segmentation.nrrd, phantom volume.nrrd and
 // truth_centerline.vtk. Returns the files written.
 std::vector<std::string> write_inspection_files(const BakeResult& result, const std::string& dir);
