@@ -1,0 +1,919 @@
+// The GL passes of the fluoroscopy and the 3D view (see render.h for the model).
+#define GL_GLEXT_PROTOTYPES 1
+#include <GL/glcorearb.h>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <map>
+#include <string>
+
+#include <Eigen/Geometry>
+
+#include "engine/error.h"
+#include "engine/render/render.h"
+
+namespace endo::render {
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+// ---------------------------------------------------------------------------
+// Shaders (GLSL 4.50 core).
+
+const char* kFluoroMeshVs = R"(#version 450 core
+layout(location = 0) in vec3 position;
+uniform mat4 mvp;
+out vec3 world;
+void main() { world = position; gl_Position = mvp * vec4(position, 1.0); })";
+
+// Signed distance pass: +|P−S| where the ray leaves the lumen, −|P−S| where it
+// enters; additive blending sums the chord length inside the lumen.
+const char* kThicknessFs = R"(#version 450 core
+in vec3 world;
+uniform vec3 source;
+uniform float offset;
+layout(location = 0) out float value;
+void main() {
+  float dist = length(world - source) - offset;
+  value = gl_FrontFacing ? -dist : dist;
+})";
+
+const char* kWireVs = R"(#version 450 core
+layout(location = 0) in vec2 pixel;
+layout(location = 1) in vec2 local;
+layout(location = 2) in float amplitude;
+uniform vec2 size;
+out vec2 v_local;
+out float v_amplitude;
+void main() {
+  v_local = local; v_amplitude = amplitude;
+  gl_Position = vec4((pixel.x + 0.5) * 2.0 / size.x - 1.0, 1.0 - (pixel.y + 0.5) * 2.0 / size.y, 0.0, 1.0);
+})";
+
+// Cylinder profile: line integral 2 μ √(r² − s²) = amplitude √(1 − ρ²).
+const char* kWireFs = R"(#version 450 core
+in vec2 v_local;
+in float v_amplitude;
+layout(location = 0) out float value;
+void main() {
+  float rho2 = dot(v_local, v_local);
+  if (rho2 > 1.0) discard;
+  value = v_amplitude * sqrt(1.0 - rho2);
+})";
+
+const char* kFullscreenVs = R"(#version 450 core
+void main() {
+  vec2 p = vec2(float((gl_VertexID << 1) & 2), float(gl_VertexID & 2));
+  gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0);
+})";
+
+const char* kCompositeFs = R"(#version 450 core
+uniform sampler2D background;   // L_ct, uploaded with row 0 = top
+uniform sampler2D thickness;    // t_vessel, GL rows
+uniform sampler2D wire;         // L_wire, GL rows
+uniform float contrast_mu;      // level * mu_contrast (0 without contrast)
+uniform float photons;          // N0; 0: no noise
+uniform uvec2 seed;
+uniform vec2 window;            // lo, hi
+uniform int height;
+layout(location = 0) out vec4 color;
+uint pcg(uint v) {  // PCG-RXS-M-XS 32-bit hash (O'Neill 2014; Jarzynski & Olano, JCGT 2020)
+  uint state = v * 747796405u + 2891336453u;
+  uint word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+  return (word >> 22u) ^ word;
+}
+void main() {
+  ivec2 frag_px = ivec2(gl_FragCoord.xy);
+  int top_row = height - 1 - frag_px.y;
+  float L = texelFetch(background, ivec2(frag_px.x, top_row), 0).r
+          + contrast_mu * max(texelFetch(thickness, frag_px, 0).r, 0.0)
+          + texelFetch(wire, frag_px, 0).r;
+  if (photons > 0.0) {
+    uint h1 = pcg(uint(frag_px.x) ^ pcg(uint(top_row) ^ seed.x));
+    uint h2 = pcg(h1 ^ seed.y);
+    float u1 = (float(h1 >> 8) + 0.5) / 16777216.0;
+    float u2 = (float(h2 >> 8) + 0.5) / 16777216.0;
+    float g = sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);  // Box–Muller 1958
+    float mean = photons * exp(-L);
+    float n = max(mean + sqrt(mean) * g, 0.5);  // Gaussian limit of Poisson counts
+    L = -log(n / photons);
+  }
+  float grey = clamp((window.y - L) / (window.y - window.x), 0.0, 1.0);
+  color = vec4(grey, grey, grey, 1.0);
+})";
+
+const char* kLitVs = R"(#version 450 core
+layout(location = 0) in vec3 position;
+layout(location = 1) in vec3 normal;
+layout(location = 2) in vec4 color;
+uniform mat4 mvp;
+out vec3 v_normal;
+out vec3 v_world;
+out vec4 v_color;
+void main() { v_normal = normal; v_world = position; v_color = color; gl_Position = mvp * vec4(position, 1.0); })";
+
+// Two-sided Lambert + Blinn–Phong headlight (Blinn 1977).
+const char* kLitFs = R"(#version 450 core
+in vec3 v_normal;
+in vec3 v_world;
+in vec4 v_color;
+uniform vec3 eye;
+uniform float alpha_scale;
+layout(location = 0) out vec4 color;
+void main() {
+  vec3 n = normalize(v_normal);
+  vec3 l = normalize(eye - v_world);
+  float diffuse = abs(dot(n, l));
+  float spec = pow(diffuse, 40.0) * 0.25;
+  color = vec4(v_color.rgb * (0.3 + 0.7 * diffuse) + vec3(spec), v_color.a * alpha_scale);
+})";
+
+GLuint compile(GLenum type, const char* source) {
+  GLuint s = glCreateShader(type);
+  glShaderSource(s, 1, &source, nullptr);
+  glCompileShader(s);
+  GLint ok = 0;
+  glGetShaderiv(s, GL_COMPILE_STATUS, &ok);
+  if (!ok) {
+    char log[2048];
+    glGetShaderInfoLog(s, sizeof log, nullptr, log);
+    glDeleteShader(s);
+    throw RenderError(std::string("glCompileShader: ") + log);
+  }
+  return s;
+}
+
+GLuint link(const char* vs, const char* fs) {
+  GLuint v = compile(GL_VERTEX_SHADER, vs), f = compile(GL_FRAGMENT_SHADER, fs);
+  GLuint p = glCreateProgram();
+  glAttachShader(p, v);
+  glAttachShader(p, f);
+  glLinkProgram(p);
+  glDeleteShader(v);
+  glDeleteShader(f);
+  GLint ok = 0;
+  glGetProgramiv(p, GL_LINK_STATUS, &ok);
+  if (!ok) {
+    char log[2048];
+    glGetProgramInfoLog(p, sizeof log, nullptr, log);
+    glDeleteProgram(p);
+    throw RenderError(std::string("glLinkProgram: ") + log);
+  }
+  return p;
+}
+
+GLint uniform(GLuint program, const char* name) { return glGetUniformLocation(program, name); }
+
+void set_mat4(GLuint program, const char* name, const Eigen::Matrix4d& m) {
+  const Eigen::Matrix4f f = m.cast<float>();
+  glUniformMatrix4fv(uniform(program, name), 1, GL_FALSE, f.data());  // Eigen is column-major
+}
+
+// Colour target (+ optional depth) of one size.
+struct Target {
+  GLuint fbo = 0, tex = 0, depth = 0;
+  int w = 0, h = 0;
+  void release() {
+    if (fbo) glDeleteFramebuffers(1, &fbo);
+    if (tex) glDeleteTextures(1, &tex);
+    if (depth) glDeleteRenderbuffers(1, &depth);
+    fbo = tex = depth = 0;
+    w = h = 0;
+  }
+  void ensure(int width, int height, GLenum internal_format, bool with_depth) {
+    if (fbo && w == width && h == height) return;
+    release();
+    w = width;
+    h = height;
+    glCreateTextures(GL_TEXTURE_2D, 1, &tex);
+    glTextureStorage2D(tex, 1, internal_format, w, h);
+    glTextureParameteri(tex, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+    glTextureParameteri(tex, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+    glCreateFramebuffers(1, &fbo);
+    glNamedFramebufferTexture(fbo, GL_COLOR_ATTACHMENT0, tex, 0);
+    if (with_depth) {
+      glCreateRenderbuffers(1, &depth);
+      glNamedRenderbufferStorage(depth, GL_DEPTH_COMPONENT24, w, h);
+      glNamedFramebufferRenderbuffer(fbo, GL_DEPTH_ATTACHMENT, GL_RENDERBUFFER, depth);
+    }
+    if (glCheckNamedFramebufferStatus(fbo, GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE)
+      throw RenderError("glCheckNamedFramebufferStatus: framebuffer " + std::to_string(w) + "x" + std::to_string(h) +
+                        " incomplete");
+  }
+};
+
+// Reads the bound framebuffer's RGBA8 colour, flipping to row 0 = top.
+Frame read_rgba(int w, int h) {
+  Frame f;
+  f.width = w;
+  f.height = h;
+  std::vector<std::uint8_t> gl_rows(static_cast<std::size_t>(w) * static_cast<std::size_t>(h) * 4);
+  glPixelStorei(GL_PACK_ALIGNMENT, 1);
+  glReadPixels(0, 0, w, h, GL_RGBA, GL_UNSIGNED_BYTE, gl_rows.data());
+  f.rgba.resize(gl_rows.size());
+  const std::size_t stride = static_cast<std::size_t>(w) * 4;
+  for (int y = 0; y < h; ++y)
+    std::copy_n(gl_rows.data() + static_cast<std::size_t>(h - 1 - y) * stride, stride,
+                f.rgba.data() + static_cast<std::size_t>(y) * stride);
+  return f;
+}
+
+std::uint64_t splitmix64(std::uint64_t x) {  // Steele, Lea & Flood 2014 (SplitMix64 finaliser)
+  x += 0x9E3779B97F4A7C15ull;
+  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
+  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
+  return x ^ (x >> 31);
+}
+
+// Fluoroscopy clip matrix from the C-arm (carm.h): clip = (k_u p·u, −k_v p·v, A z + B, z),
+// p = P − S, z = p·d; k = SDD / (detector half size); the row flip puts image row 0 at the top.
+Eigen::Matrix4d fluoro_matrix(const CArm& c, double near, double far) {
+  const CArmAxes a = carm_axes(c.primary_rad, c.secondary_rad);
+  const Vec3 S = carm_source(c);
+  const double ku = c.source_to_detector_m / (0.5 * c.detector_width_m);
+  const double kv = c.source_to_detector_m / (0.5 * c.detector_height_m);
+  const double A = (far + near) / (far - near), B = -2.0 * far * near / (far - near);
+  Eigen::Matrix4d m = Eigen::Matrix4d::Zero();
+  m.block<1, 3>(0, 0) = ku * a.u.transpose();
+  m(0, 3) = -ku * a.u.dot(S);
+  m.block<1, 3>(1, 0) = -kv * a.v.transpose();
+  m(1, 3) = kv * a.v.dot(S);
+  m.block<1, 3>(3, 0) = a.d.transpose();
+  m(3, 3) = -a.d.dot(S);
+  m.row(2) = A * m.row(3);
+  m(2, 3) += B;
+  return m;
+}
+
+// Standard look-at and perspective (the gluLookAt / gluPerspective matrices).
+Eigen::Matrix4d look_at(const Vec3& eye, const Vec3& center, Vec3 up) {
+  const Vec3 f = (center - eye).normalized();
+  if (std::abs(f.dot(up.normalized())) > 0.999) up = Vec3(0, 1, 0);
+  const Vec3 s = f.cross(up).normalized();
+  const Vec3 u = s.cross(f);
+  Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
+  m.block<1, 3>(0, 0) = s.transpose();
+  m.block<1, 3>(1, 0) = u.transpose();
+  m.block<1, 3>(2, 0) = -f.transpose();
+  m(0, 3) = -s.dot(eye);
+  m(1, 3) = -u.dot(eye);
+  m(2, 3) = f.dot(eye);
+  return m;
+}
+
+Eigen::Matrix4d perspective(double fov_y, double aspect, double near, double far) {
+  const double f = 1.0 / std::tan(0.5 * fov_y);
+  Eigen::Matrix4d m = Eigen::Matrix4d::Zero();
+  m(0, 0) = f / aspect;
+  m(1, 1) = f;
+  m(2, 2) = (far + near) / (near - far);
+  m(2, 3) = 2.0 * far * near / (near - far);
+  m(3, 2) = -1.0;
+  return m;
+}
+
+std::array<float, 3> grade_color(anatomy::Grade g) {
+  switch (g) {
+    case anatomy::Grade::Safe: return {0.20f, 0.85f, 0.30f};
+    case anatomy::Grade::Warning: return {1.00f, 0.80f, 0.10f};
+    case anatomy::Grade::Dangerous: return {0.95f, 0.20f, 0.15f};
+    case anatomy::Grade::Outside: return {0.85f, 0.25f, 0.90f};
+  }
+  return {0.8f, 0.8f, 0.8f};
+}
+
+constexpr std::array<float, 3> kWallColor{0.72f, 0.76f, 0.84f};
+
+// Uniform grid of the lumen vertices (cell lists in CSR form) for the grade halo.
+struct VertexGrid {
+  Vec3 origin = Vec3::Zero();
+  double cell = 4e-3;
+  std::array<int, 3> dims{1, 1, 1};
+  std::vector<int> begin, ids;
+  std::array<int, 3> cell_of(const Vec3& p) const {
+    std::array<int, 3> c{};
+    for (int a = 0; a < 3; ++a)
+      c[static_cast<std::size_t>(a)] = std::clamp(static_cast<int>(std::floor((p[a] - origin[a]) / cell)), 0,
+                                                  dims[static_cast<std::size_t>(a)] - 1);
+    return c;
+  }
+  int index(int i, int j, int k) const { return i + dims[0] * (j + dims[1] * k); }
+  void build(const std::vector<Vec3>& v) {
+    const auto b = anatomy::bounds(anatomy::TriangleMesh{v, {}});
+    origin = b[0];
+    for (int a = 0; a < 3; ++a)
+      dims[static_cast<std::size_t>(a)] = std::max(1, static_cast<int>((b[1][a] - b[0][a]) / cell) + 1);
+    begin.assign(static_cast<std::size_t>(dims[0]) * dims[1] * dims[2] + 1, 0);
+    std::vector<int> cell_id(v.size());
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      const auto c = cell_of(v[i]);
+      cell_id[i] = index(c[0], c[1], c[2]);
+      ++begin[static_cast<std::size_t>(cell_id[i]) + 1];
+    }
+    for (std::size_t i = 1; i < begin.size(); ++i) begin[i] += begin[i - 1];
+    ids.resize(v.size());
+    std::vector<int> fill(begin.begin(), begin.end() - 1);
+    for (std::size_t i = 0; i < v.size(); ++i) ids[static_cast<std::size_t>(fill[static_cast<std::size_t>(cell_id[i])]++)] = static_cast<int>(i);
+  }
+};
+
+// Interleaved lit vertices: position, normal, RGBA.
+struct LitMesh {
+  std::vector<float> data;
+  void vertex(const Vec3& p, const Vec3& n, const std::array<float, 3>& c, float alpha = 1.0f) {
+    data.insert(data.end(), {static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z()),
+                             static_cast<float>(n.x()), static_cast<float>(n.y()), static_cast<float>(n.z()), c[0],
+                             c[1], c[2], alpha});
+  }
+  std::size_t count() const { return data.size() / 10; }
+};
+
+Vec3 any_perpendicular(const Vec3& t) {
+  const Vec3 a = std::abs(t.x()) < 0.9 ? Vec3::UnitX() : Vec3::UnitY();
+  return t.cross(a).normalized();
+}
+
+void add_sphere(LitMesh& m, const Vec3& c, double r, const std::array<float, 3>& col) {
+  constexpr int kLat = 8, kLon = 12;
+  auto point = [&](int i, int j) {
+    const double th = kPi * i / kLat, ph = 2.0 * kPi * j / kLon;
+    return Vec3(std::sin(th) * std::cos(ph), std::sin(th) * std::sin(ph), std::cos(th));
+  };
+  for (int i = 0; i < kLat; ++i)
+    for (int j = 0; j < kLon; ++j) {
+      const Vec3 a = point(i, j), b = point(i + 1, j), cc = point(i + 1, j + 1), d = point(i, j + 1);
+      for (const Vec3& n : {a, b, cc, a, cc, d}) m.vertex(c + r * n, n, col);
+    }
+}
+
+// Tube of radius r along a polyline; colours per node. Parallel-transported ring frames
+// (Bishop 1975, "There is more than one way to frame a curve").
+void add_tube(LitMesh& m, const std::vector<Vec3>& nodes, const std::vector<double>& radius,
+              const std::vector<std::array<float, 3>>& colors) {
+  constexpr int kSides = 10;
+  const std::size_t n = nodes.size();
+  if (n < 2) return;
+  std::vector<Vec3> tangent(n), normal(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const Vec3 t = nodes[std::min(i + 1, n - 1)] - nodes[i > 0 ? i - 1 : 0];
+    tangent[i] = t.norm() > 0 ? t.normalized() : (i > 0 ? tangent[i - 1] : Vec3::UnitZ());
+  }
+  normal[0] = any_perpendicular(tangent[0]);
+  for (std::size_t i = 1; i < n; ++i) {
+    Vec3 p = normal[i - 1] - normal[i - 1].dot(tangent[i]) * tangent[i];
+    normal[i] = p.norm() > 1e-9 ? p.normalized() : any_perpendicular(tangent[i]);
+  }
+  auto ring = [&](std::size_t i, int k) {
+    const double a = 2.0 * kPi * k / kSides;
+    const Vec3 b = tangent[i].cross(normal[i]);
+    return Vec3(std::cos(a) * normal[i] + std::sin(a) * b);
+  };
+  for (std::size_t i = 0; i + 1 < n; ++i)
+    for (int k = 0; k < kSides; ++k) {
+      const Vec3 a0 = ring(i, k), a1 = ring(i, k + 1), b0 = ring(i + 1, k), b1 = ring(i + 1, k + 1);
+      const auto& ci = colors[i];
+      const auto& cj = colors[i + 1];
+      m.vertex(nodes[i] + radius[i] * a0, a0, ci);
+      m.vertex(nodes[i + 1] + radius[i + 1] * b0, b0, cj);
+      m.vertex(nodes[i + 1] + radius[i + 1] * b1, b1, cj);
+      m.vertex(nodes[i] + radius[i] * a0, a0, ci);
+      m.vertex(nodes[i + 1] + radius[i + 1] * b1, b1, cj);
+      m.vertex(nodes[i] + radius[i] * a1, a1, ci);
+    }
+  add_sphere(m, nodes.back(), radius.back(), colors.back());  // rounded distal end
+}
+
+// Arrow from p along f: shaft (cylinder) and head (cone).
+void add_arrow(LitMesh& m, const Vec3& p, const Vec3& f, double length, double radius,
+               const std::array<float, 3>& col) {
+  if (!(length > 0) || f.norm() == 0) return;
+  constexpr int kSides = 10;
+  const Vec3 t = f.normalized(), n = any_perpendicular(t), b = t.cross(n);
+  const double head = std::min(0.35 * length, 6.0 * radius);
+  const Vec3 shaft_end = p + t * (length - head), tip = p + t * length;
+  for (int k = 0; k < kSides; ++k) {
+    const double a0 = 2 * kPi * k / kSides, a1 = 2 * kPi * (k + 1) / kSides;
+    const Vec3 r0 = std::cos(a0) * n + std::sin(a0) * b, r1 = std::cos(a1) * n + std::sin(a1) * b;
+    for (const auto& [q, nn] : std::array<std::pair<Vec3, Vec3>, 6>{
+             {{p + radius * r0, r0}, {shaft_end + radius * r0, r0}, {shaft_end + radius * r1, r1},
+              {p + radius * r0, r0}, {shaft_end + radius * r1, r1}, {p + radius * r1, r1}}})
+      m.vertex(q, nn, col);
+    const double hr = 2.5 * radius;
+    m.vertex(shaft_end + hr * r0, r0, col);
+    m.vertex(tip, t, col);
+    m.vertex(shaft_end + hr * r1, r1, col);
+  }
+}
+
+std::string clock_text(double seconds) {
+  if (!std::isfinite(seconds) || seconds < 0) seconds = 0;
+  const int minutes = static_cast<int>(seconds / 60.0);
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%02d:%04.1f", minutes, seconds - 60.0 * minutes);
+  return buf;
+}
+
+void draw_hud(Frame& f, const RenderSnapshot& s, int scale, const std::string& extra) {
+  if (scale <= 0) scale = 1 + f.height / 384;
+  const int line = 9 * scale, x = 3 * scale;
+  char force[48];
+  std::snprintf(force, sizeof force, "F %.2f N", s.feedback_force_n);
+  const auto gc = grade_color(s.tip_grade);
+  draw_text(f, x, x, force, scale, 255, 255, 255);
+  draw_text(f, x, x + line, std::string("GRADE ") + anatomy::grade_name(s.tip_grade), scale,
+            static_cast<std::uint8_t>(gc[0] * 255), static_cast<std::uint8_t>(gc[1] * 255),
+            static_cast<std::uint8_t>(gc[2] * 255));
+  draw_text(f, x, x + 2 * line, "T " + clock_text(s.time_s), scale, 255, 255, 255);
+  draw_text(f, x, x + 3 * line, "FLUORO " + clock_text(s.fluoro_time_s), scale, 255, 255, 255);
+  if (!extra.empty()) draw_text(f, x, f.height - line, extra, scale, 255, 255, 160);
+}
+
+void check_snapshot(const RenderSnapshot& s, std::size_t vertex_count) {
+  for (std::size_t i = 0; i < s.wire_nodes.size(); ++i)
+    if (!s.wire_nodes[i].allFinite())
+      throw InputError("RenderSnapshot.wire_nodes[" + std::to_string(i) + "]", "a non-finite node", "finite metres");
+  if (!(s.wire_radius_m >= 0.0) || !std::isfinite(s.wire_radius_m))
+    throw InputError("RenderSnapshot.wire_radius_m", std::to_string(s.wire_radius_m), "a finite radius >= 0 (m)");
+  for (std::size_t i = 0; i < s.wall.size(); ++i)
+    if (s.wall[i].vertex < 0 || static_cast<std::size_t>(s.wall[i].vertex) >= vertex_count ||
+        !s.wall[i].displacement.allFinite())
+      throw InputError("RenderSnapshot.wall[" + std::to_string(i) + "]",
+                       "vertex " + std::to_string(s.wall[i].vertex) + " (or a non-finite displacement)",
+                       "a lumen vertex index in [0, " + std::to_string(vertex_count) + ") and finite metres");
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------
+
+struct Renderer::Impl {
+  std::shared_ptr<const Scene> scene;
+  GlContext context;
+  GLuint thickness_prog = 0, wire_prog = 0, composite_prog = 0, lit_prog = 0;
+  GLuint lumen_vao = 0, lumen_pos = 0, lumen_normal = 0, lumen_color = 0, lumen_index = 0;
+  GLuint wire_vao = 0, wire_vbo = 0, lit_vao = 0, lit_vbo = 0, empty_vao = 0;
+  GLuint background_tex = 0;
+  Target thickness_rt, wire_rt, fluoro_rt, view_rt;
+  std::vector<float> base_positions, positions;
+  std::vector<int> displaced;  // vertices moved in the current upload
+  VertexGrid grid;
+  std::vector<float> colors, halo_distance;  // per vertex: RGBA, distance to the nearest node (inf: none)
+  std::vector<int> tinted;                   // vertices coloured by the halo in the current upload
+  // Background cache: the geometry and μ_water it was computed for.
+  bool have_background = false;
+  CArm background_carm;
+  double background_mu = 0.0;
+  std::vector<float> background;
+  float background_min = 0.0f, background_max = 0.0f;
+
+  Impl(std::shared_ptr<const Scene> s, const ContextParams& cp) : scene(std::move(s)), context(cp) {}
+
+  void upload_wall(const RenderSnapshot& snap) {
+    check_snapshot(snap, scene->lumen.vertices.size());
+    int lo = static_cast<int>(positions.size() / 3), hi = -1;
+    for (int v : displaced) {
+      for (int k = 0; k < 3; ++k) positions[3 * static_cast<std::size_t>(v) + static_cast<std::size_t>(k)] = base_positions[3 * static_cast<std::size_t>(v) + static_cast<std::size_t>(k)];
+      lo = std::min(lo, v);
+      hi = std::max(hi, v);
+    }
+    displaced.clear();
+    for (const auto& w : snap.wall) {
+      const std::size_t v = static_cast<std::size_t>(w.vertex);
+      const Vec3 p = scene->lumen.vertices[v] + w.displacement;
+      for (int k = 0; k < 3; ++k) positions[3 * v + static_cast<std::size_t>(k)] = static_cast<float>(p[k]);
+      displaced.push_back(w.vertex);
+      lo = std::min(lo, w.vertex);
+      hi = std::max(hi, w.vertex);
+    }
+    if (hi >= lo)
+      glNamedBufferSubData(lumen_pos, static_cast<GLintptr>(lo) * 12, static_cast<GLsizeiptr>(hi - lo + 1) * 12,
+                           positions.data() + 3 * static_cast<std::size_t>(lo));
+  }
+
+  // The grade halo (render.h): wall vertices near a wire node take its grade colour.
+  void tint_wall(const std::vector<Vec3>& nodes, const std::vector<std::array<float, 3>>& node_colors,
+                 const std::vector<double>& node_halo, bool graded) {
+    int lo = static_cast<int>(halo_distance.size()), hi = -1;
+    for (int v : tinted) {
+      const std::size_t i = static_cast<std::size_t>(v);
+      for (std::size_t k = 0; k < 3; ++k) colors[4 * i + k] = kWallColor[k];
+      halo_distance[i] = std::numeric_limits<float>::infinity();
+      lo = std::min(lo, v);
+      hi = std::max(hi, v);
+    }
+    tinted.clear();
+    if (graded) {
+      std::size_t last = nodes.size();  // the last node whose halo was painted
+      for (std::size_t n = 0; n < nodes.size(); ++n) {
+        const double halo = node_halo[n];
+        if (!(halo > 0)) continue;
+        // Closely spaced nodes of one grade paint the same halo: skip a node within a
+        // quarter halo of the last painted one unless its grade differs or it is the tip.
+        if (last < nodes.size() && n + 1 < nodes.size() && node_colors[n] == node_colors[last] &&
+            (nodes[n] - nodes[last]).norm() < 0.25 * halo)
+          continue;
+        last = n;
+        const int reach = static_cast<int>(std::ceil(halo / grid.cell));
+        const auto c = grid.cell_of(nodes[n]);
+        for (int k = std::max(0, c[2] - reach); k <= std::min(grid.dims[2] - 1, c[2] + reach); ++k)
+          for (int j = std::max(0, c[1] - reach); j <= std::min(grid.dims[1] - 1, c[1] + reach); ++j)
+            for (int i = std::max(0, c[0] - reach); i <= std::min(grid.dims[0] - 1, c[0] + reach); ++i) {
+              const int cell = grid.index(i, j, k);
+              for (int e = grid.begin[static_cast<std::size_t>(cell)]; e < grid.begin[static_cast<std::size_t>(cell) + 1]; ++e) {
+                const int v = grid.ids[static_cast<std::size_t>(e)];
+                const std::size_t vi = static_cast<std::size_t>(v);
+                const float d = static_cast<float>((scene->lumen.vertices[vi] - nodes[n]).norm());
+                if (!(d < halo) || !(d < halo_distance[vi])) continue;
+                if (halo_distance[vi] == std::numeric_limits<float>::infinity()) tinted.push_back(v);
+                halo_distance[vi] = d;
+                const float q = d / static_cast<float>(halo), w = 1.0f - q * q;  // fade to the wall colour
+                for (std::size_t q = 0; q < 3; ++q) colors[4 * vi + q] = kWallColor[q] + (node_colors[n][q] - kWallColor[q]) * w;
+                lo = std::min(lo, v);
+                hi = std::max(hi, v);
+              }
+            }
+      }
+    }
+    if (hi >= lo)
+      glNamedBufferSubData(lumen_color, static_cast<GLintptr>(lo) * 16, static_cast<GLsizeiptr>(hi - lo + 1) * 16,
+                           colors.data() + 4 * static_cast<std::size_t>(lo));
+  }
+
+  void ensure_background(const CArm& carm, double mu) {
+    if (have_background && background_mu == mu && same_projection(background_carm, carm)) return;
+    background = ct_line_integrals(scene->ct, carm, mu);
+    background_carm = carm;
+    background_mu = mu;
+    have_background = true;
+    // Window statistics over the rays that cross the volume (L > 0).
+    background_min = std::numeric_limits<float>::infinity();
+    background_max = 0.0f;
+    for (float l : background)
+      if (l > 0.0f) {
+        background_min = std::min(background_min, l);
+        background_max = std::max(background_max, l);
+      }
+    if (background_max == 0.0f) background_min = 0.0f;
+    if (background_tex) glDeleteTextures(1, &background_tex);
+    glCreateTextures(GL_TEXTURE_2D, 1, &background_tex);
+    glTextureStorage2D(background_tex, 1, GL_R32F, carm.pixels_u, carm.pixels_v);
+    glTextureParameteri(background_tex, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+    glTextureParameteri(background_tex, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+    glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
+    glTextureSubImage2D(background_tex, 0, 0, 0, carm.pixels_u, carm.pixels_v, GL_RED, GL_FLOAT, background.data());
+  }
+
+  // Renders t_vessel into thickness_rt (bound on return).
+  void thickness_pass(const CArm& carm) {
+    const int W = carm.pixels_u, H = carm.pixels_v;
+    thickness_rt.ensure(W, H, GL_R32F, false);
+    glBindFramebuffer(GL_FRAMEBUFFER, thickness_rt.fbo);
+    glViewport(0, 0, W, H);
+    const float zero[4] = {0, 0, 0, 0};
+    glClearBufferfv(GL_COLOR, 0, zero);
+    glDisable(GL_DEPTH_TEST);
+    glDisable(GL_CULL_FACE);
+    glEnable(GL_BLEND);
+    glBlendEquation(GL_FUNC_ADD);
+    glBlendFunc(GL_ONE, GL_ONE);
+    // The fluoroscopy matrix mirrors the image (u·(v×d) = −1, carm.h): a facet facing the
+    // source (outward normal towards S, the ray enters the lumen) is clockwise in window space.
+    glFrontFace(GL_CW);
+    glUseProgram(thickness_prog);
+    const double near = 0.05 * carm.source_to_isocenter_m, far = 2.0 * carm.source_to_detector_m;
+    set_mat4(thickness_prog, "mvp", fluoro_matrix(carm, near, far));
+    const Vec3 S = carm_source(carm);
+    glUniform3f(uniform(thickness_prog, "source"), static_cast<float>(S.x()), static_cast<float>(S.y()),
+                static_cast<float>(S.z()));
+    glUniform1f(uniform(thickness_prog, "offset"), static_cast<float>(carm.source_to_isocenter_m));
+    glBindVertexArray(lumen_vao);
+    glDrawElements(GL_TRIANGLES, static_cast<GLsizei>(scene->lumen.facets.size() * 3), GL_UNSIGNED_INT, nullptr);
+    glFrontFace(GL_CCW);
+    glDisable(GL_BLEND);
+  }
+
+  void wire_pass(const RenderSnapshot& s, const FluoroSettings& fs) {
+    const CArm& carm = s.carm;
+    const int W = carm.pixels_u, H = carm.pixels_v;
+    wire_rt.ensure(W, H, GL_R32F, false);
+    glBindFramebuffer(GL_FRAMEBUFFER, wire_rt.fbo);
+    glViewport(0, 0, W, H);
+    const float zero[4] = {0, 0, 0, 0};
+    glClearBufferfv(GL_COLOR, 0, zero);
+    const std::size_t n = s.wire_nodes.size();
+    if (n == 0) return;
+    // Per node: pixel position, half-width (px) and amplitude 2 r μ (scaled for sub-pixel wires).
+    const CArmAxes axes = carm_axes(carm.primary_rad, carm.secondary_rad);
+    const Vec3 S = carm_source(carm);
+    const double pitch = std::sqrt(carm.detector_width_m / W * carm.detector_height_m / H);
+    std::vector<Eigen::Vector2d> px(n);
+    std::vector<double> hw(n), amp(n);
+    std::vector<bool> visible(n);
+    for (std::size_t i = 0; i < n; ++i) {
+      const bool tip = static_cast<int>(n - i) <= s.radiopaque_tip_nodes;
+      const double r = s.wire_radius_m * (tip ? fs.tip_width_scale : 1.0);
+      const double mu = tip ? fs.mu_tip_per_m : fs.mu_wire_per_m;
+      const auto p = project_to_pixel(carm, s.wire_nodes[i]);
+      visible[i] = p.has_value();
+      if (!p) continue;
+      px[i] = *p;
+      const double z = (s.wire_nodes[i] - S).dot(axes.d);
+      const double true_hw = r * carm.source_to_detector_m / z / pitch;  // magnified radius, px
+      hw[i] = std::max(true_hw, fs.min_wire_half_width_px);
+      amp[i] = 2.0 * r * mu * (true_hw / hw[i]);
+    }
+    std::vector<float> v;  // pixel.xy, local.xy, amplitude
+    auto put = [&](const Eigen::Vector2d& p, double lx, double ly, double a) {
+      v.insert(v.end(), {static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(lx),
+                         static_cast<float>(ly), static_cast<float>(a)});
+    };
+    for (std::size_t i = 0; i < n; ++i) {
+      if (!visible[i]) continue;
+      // Round cap (a disc of the node's half-width).
+      const double h = hw[i] + 0.0;
+      const Eigen::Vector2d c = px[i];
+      const Eigen::Vector2d q[4] = {c + Eigen::Vector2d(-h, -h), c + Eigen::Vector2d(h, -h), c + Eigen::Vector2d(h, h),
+                                    c + Eigen::Vector2d(-h, h)};
+      const double l[4][2] = {{-1, -1}, {1, -1}, {1, 1}, {-1, 1}};
+      for (int k : {0, 1, 2, 0, 2, 3}) put(q[k], l[k][0], l[k][1], amp[i]);
+      if (i + 1 < n && visible[i + 1]) {
+        const Eigen::Vector2d d = px[i + 1] - px[i];
+        if (d.norm() > 1e-6) {
+          const Eigen::Vector2d nn = Eigen::Vector2d(-d.y(), d.x()).normalized();
+          const Eigen::Vector2d a0 = px[i] + nn * hw[i], a1 = px[i] - nn * hw[i], b0 = px[i + 1] + nn * hw[i + 1],
+                                b1 = px[i + 1] - nn * hw[i + 1];
+          put(a0, 0, 1, amp[i]); put(a1, 0, -1, amp[i]); put(b1, 0, -1, amp[i + 1]);
+          put(a0, 0, 1, amp[i]); put(b1, 0, -1, amp[i + 1]); put(b0, 0, 1, amp[i + 1]);
+        }
+      }
+    }
+    glNamedBufferData(wire_vbo, static_cast<GLsizeiptr>(v.size() * sizeof(float)), v.data(), GL_STREAM_DRAW);
+    glUseProgram(wire_prog);
+    glUniform2f(uniform(wire_prog, "size"), static_cast<float>(W), static_cast<float>(H));
+    glEnable(GL_BLEND);
+    glBlendEquation(GL_MAX);  // overlapping caps and segments: the thickest wins
+    glDisable(GL_DEPTH_TEST);
+    glDisable(GL_CULL_FACE);
+    glBindVertexArray(wire_vao);
+    glDrawArrays(GL_TRIANGLES, 0, static_cast<GLsizei>(v.size() / 5));
+    glBlendEquation(GL_FUNC_ADD);
+    glDisable(GL_BLEND);
+  }
+};
+
+Renderer::Renderer(std::shared_ptr<const Scene> scene, const ContextParams& context) {
+  if (!scene) throw InputError("Renderer", "a null scene", "a Scene from make_scene");
+  impl_ = std::make_unique<Impl>(std::move(scene), context);
+  Impl& m = *impl_;
+  m.thickness_prog = link(kFluoroMeshVs, kThicknessFs);
+  m.wire_prog = link(kWireVs, kWireFs);
+  m.composite_prog = link(kFullscreenVs, kCompositeFs);
+  m.lit_prog = link(kLitVs, kLitFs);
+  const Scene& sc = *m.scene;
+  const std::size_t nv = sc.lumen.vertices.size();
+  m.base_positions.resize(nv * 3);
+  std::vector<float> normals(nv * 3);
+  std::vector<float>& colors = m.colors;
+  colors.resize(nv * 4);
+  m.halo_distance.assign(nv, std::numeric_limits<float>::infinity());
+  m.grid.build(sc.lumen.vertices);
+  for (std::size_t i = 0; i < nv; ++i) {
+    const auto& c = kWallColor;
+    for (int k = 0; k < 3; ++k) {
+      m.base_positions[3 * i + static_cast<std::size_t>(k)] = static_cast<float>(sc.lumen.vertices[i][k]);
+      normals[3 * i + static_cast<std::size_t>(k)] = i < sc.lumen_normals.size() ? static_cast<float>(sc.lumen_normals[i][k]) : 0.0f;
+      colors[4 * i + static_cast<std::size_t>(k)] = c[static_cast<std::size_t>(k)];
+    }
+    colors[4 * i + 3] = 1.0f;
+  }
+  m.positions = m.base_positions;
+  std::vector<std::uint32_t> indices;
+  indices.reserve(sc.lumen.facets.size() * 3);
+  for (const auto& f : sc.lumen.facets)
+    for (int v : f) indices.push_back(static_cast<std::uint32_t>(v));
+  glCreateBuffers(1, &m.lumen_pos);
+  glNamedBufferData(m.lumen_pos, static_cast<GLsizeiptr>(m.positions.size() * 4), m.positions.data(), GL_DYNAMIC_DRAW);
+  glCreateBuffers(1, &m.lumen_normal);
+  glNamedBufferData(m.lumen_normal, static_cast<GLsizeiptr>(normals.size() * 4), normals.data(), GL_STATIC_DRAW);
+  glCreateBuffers(1, &m.lumen_color);
+  glNamedBufferData(m.lumen_color, static_cast<GLsizeiptr>(colors.size() * 4), colors.data(), GL_DYNAMIC_DRAW);
+  glCreateBuffers(1, &m.lumen_index);
+  glNamedBufferData(m.lumen_index, static_cast<GLsizeiptr>(indices.size() * 4), indices.data(), GL_STATIC_DRAW);
+  glCreateVertexArrays(1, &m.lumen_vao);
+  glVertexArrayVertexBuffer(m.lumen_vao, 0, m.lumen_pos, 0, 12);
+  glVertexArrayVertexBuffer(m.lumen_vao, 1, m.lumen_normal, 0, 12);
+  glVertexArrayVertexBuffer(m.lumen_vao, 2, m.lumen_color, 0, 16);
+  for (GLuint a = 0; a < 3; ++a) {
+    glEnableVertexArrayAttrib(m.lumen_vao, a);
+    glVertexArrayAttribFormat(m.lumen_vao, a, a == 2 ? 4 : 3, GL_FLOAT, GL_FALSE, 0);
+    glVertexArrayAttribBinding(m.lumen_vao, a, a);
+  }
+  glVertexArrayElementBuffer(m.lumen_vao, m.lumen_index);
+
+  glCreateBuffers(1, &m.wire_vbo);
+  glCreateVertexArrays(1, &m.wire_vao);
+  glVertexArrayVertexBuffer(m.wire_vao, 0, m.wire_vbo, 0, 20);
+  const GLint wire_sizes[3] = {2, 2, 1};
+  const GLuint wire_offsets[3] = {0, 8, 16};
+  for (GLuint a = 0; a < 3; ++a) {
+    glEnableVertexArrayAttrib(m.wire_vao, a);
+    glVertexArrayAttribFormat(m.wire_vao, a, wire_sizes[a], GL_FLOAT, GL_FALSE, wire_offsets[a]);
+    glVertexArrayAttribBinding(m.wire_vao, a, 0);
+  }
+  glCreateBuffers(1, &m.lit_vbo);
+  glCreateVertexArrays(1, &m.lit_vao);
+  glVertexArrayVertexBuffer(m.lit_vao, 0, m.lit_vbo, 0, 40);
+  const GLint lit_sizes[3] = {3, 3, 4};
+  const GLuint lit_offsets[3] = {0, 12, 24};
+  for (GLuint a = 0; a < 3; ++a) {
+    glEnableVertexArrayAttrib(m.lit_vao, a);
+    glVertexArrayAttribFormat(m.lit_vao, a, lit_sizes[a], GL_FLOAT, GL_FALSE, lit_offsets[a]);
+    glVertexArrayAttribBinding(m.lit_vao, a, 0);
+  }
+  glCreateVertexArrays(1, &m.empty_vao);
+  if (glGetError() != GL_NO_ERROR) throw RenderError("Renderer: GL error while uploading the scene");
+}
+
+Renderer::~Renderer() {
+  if (!impl_) return;
+  Impl& m = *impl_;
+  try {
+    m.context.make_current();
+  } catch (const RenderError&) {
+    return;
+  }
+  for (GLuint p : {m.thickness_prog, m.wire_prog, m.composite_prog, m.lit_prog}) glDeleteProgram(p);
+  for (GLuint b : {m.lumen_pos, m.lumen_normal, m.lumen_color, m.lumen_index, m.wire_vbo, m.lit_vbo})
+    glDeleteBuffers(1, &b);
+  for (GLuint a : {m.lumen_vao, m.wire_vao, m.lit_vao, m.empty_vao}) glDeleteVertexArrays(1, &a);
+  if (m.background_tex) glDeleteTextures(1, &m.background_tex);
+  m.thickness_rt.release();
+  m.wire_rt.release();
+  m.fluoro_rt.release();
+  m.view_rt.release();
+}
+
+std::string Renderer::gl_renderer() const { return impl_->context.renderer(); }
+
+const std::vector<float>& Renderer::background_line_integral(const CArm& carm, double mu_water_per_m) {
+  impl_->context.make_current();
+  impl_->ensure_background(carm, mu_water_per_m);
+  return impl_->background;
+}
+
+std::vector<float> Renderer::vessel_thickness(const RenderSnapshot& snapshot) {
+  Impl& m = *impl_;
+  validate_carm(snapshot.carm);
+  m.context.make_current();
+  m.upload_wall(snapshot);
+  m.thickness_pass(snapshot.carm);
+  const int W = snapshot.carm.pixels_u, H = snapshot.carm.pixels_v;
+  std::vector<float> gl_rows(static_cast<std::size_t>(W) * static_cast<std::size_t>(H)), out(gl_rows.size());
+  glPixelStorei(GL_PACK_ALIGNMENT, 1);
+  glReadPixels(0, 0, W, H, GL_RED, GL_FLOAT, gl_rows.data());
+  for (int y = 0; y < H; ++y)
+    std::copy_n(gl_rows.data() + static_cast<std::size_t>(H - 1 - y) * static_cast<std::size_t>(W),
+                static_cast<std::size_t>(W), out.data() + static_cast<std::size_t>(y) * static_cast<std::size_t>(W));
+  return out;
+}
+
+Frame Renderer::render_fluoro(const RenderSnapshot& s, const FluoroSettings& fs) {
+  Impl& m = *impl_;
+  validate_carm(s.carm);
+  m.context.make_current();
+  m.ensure_background(s.carm, fs.mu_water_per_m);
+  m.upload_wall(s);
+  m.thickness_pass(s.carm);
+  m.wire_pass(s, fs);
+  const int W = s.carm.pixels_u, H = s.carm.pixels_v;
+  m.fluoro_rt.ensure(W, H, GL_RGBA8, false);
+  glBindFramebuffer(GL_FRAMEBUFFER, m.fluoro_rt.fbo);
+  glViewport(0, 0, W, H);
+  glDisable(GL_BLEND);
+  glDisable(GL_DEPTH_TEST);
+  glUseProgram(m.composite_prog);
+  glBindTextureUnit(0, m.background_tex);
+  glBindTextureUnit(1, m.thickness_rt.tex);
+  glBindTextureUnit(2, m.wire_rt.tex);
+  glUniform1i(uniform(m.composite_prog, "background"), 0);
+  glUniform1i(uniform(m.composite_prog, "thickness"), 1);
+  glUniform1i(uniform(m.composite_prog, "wire"), 2);
+  const double level = s.contrast_on ? std::clamp(s.contrast_level, 0.0, 1.0) : 0.0;
+  glUniform1f(uniform(m.composite_prog, "contrast_mu"), static_cast<float>(level * fs.mu_contrast_per_m));
+  glUniform1f(uniform(m.composite_prog, "photons"), static_cast<float>(std::max(0.0, fs.photons_per_pixel)));
+  const std::uint64_t seed = splitmix64(fs.noise_seed ^ splitmix64(s.frame_index));
+  glUniform2ui(uniform(m.composite_prog, "seed"), static_cast<GLuint>(seed & 0xFFFFFFFFu), static_cast<GLuint>(seed >> 32));
+  double lo = fs.window_low, hi = fs.window_high;
+  if (!(lo < hi)) {
+    const double span = std::max(0.5, static_cast<double>(m.background_max - m.background_min));
+    lo = m.background_min - 0.05 * span;
+    hi = m.background_max + 0.5 * span;  // headroom: contrast and wire stay below black
+  }
+  glUniform2f(uniform(m.composite_prog, "window"), static_cast<float>(lo), static_cast<float>(hi));
+  glUniform1i(uniform(m.composite_prog, "height"), H);
+  glBindVertexArray(m.empty_vao);
+  glDrawArrays(GL_TRIANGLES, 0, 3);
+  Frame f = read_rgba(W, H);
+  if (glGetError() != GL_NO_ERROR) throw RenderError("render_fluoro: GL error");
+  if (fs.hud) {
+    char angles[96];
+    const double a = s.carm.primary_rad * 180.0 / kPi, b = s.carm.secondary_rad * 180.0 / kPi;
+    std::snprintf(angles, sizeof angles, "%s %.0f %s %.0f%s", a >= 0 ? "LAO" : "RAO", std::abs(a), b >= 0 ? "CRA" : "CAU",
+                  std::abs(b), level > 0 ? "  CONTRAST" : "");
+    draw_hud(f, s, fs.hud_scale, angles);
+  }
+  return f;
+}
+
+Frame Renderer::render_3d(const RenderSnapshot& s, const OrbitCamera& cam, const View3dSettings& vs) {
+  Impl& m = *impl_;
+  if (cam.width < 1 || cam.height < 1 || cam.width > 8192 || cam.height > 8192)
+    throw InputError("OrbitCamera.width/height", std::to_string(cam.width) + "x" + std::to_string(cam.height),
+                     "1..8192 pixels each");
+  if (!(cam.distance_m > 0) || !(cam.fov_y_rad > 0 && cam.fov_y_rad < kPi) || !cam.target.allFinite())
+    throw InputError("OrbitCamera", "distance " + std::to_string(cam.distance_m) + ", fov " + std::to_string(cam.fov_y_rad),
+                     "distance > 0, 0 < fov_y < pi, a finite target");
+  m.context.make_current();
+  m.upload_wall(s);
+  const Scene& sc = *m.scene;
+  // Opaque geometry: wire tube, contacts with force arrows, target.
+  LitMesh lit;
+  if (s.wire_nodes.size() >= 2) {
+    std::vector<double> radius(s.wire_nodes.size());
+    std::vector<std::array<float, 3>> colors(s.wire_nodes.size());
+    std::vector<double> halo(s.wire_nodes.size(), vs.grade_halo_m);
+    for (std::size_t i = 0; i < s.wire_nodes.size(); ++i) {
+      const bool tip = static_cast<int>(s.wire_nodes.size() - i) <= s.radiopaque_tip_nodes;
+      radius[i] = s.wire_radius_m * vs.wire_display_scale * (tip ? 1.3 : 1.0);
+      if (sc.lookup) {
+        const auto near = sc.lookup->nearest(s.wire_nodes[i]);
+        colors[i] = grade_color(anatomy::grade(sc.weights, near.distance, near.radius, near.curvature));  // eq. 4
+        halo[i] += near.radius;  // reach the whole cross-section around the node
+      } else {
+        colors[i] = {0.85f, 0.85f, 0.85f};
+      }
+    }
+    add_tube(lit, s.wire_nodes, radius, colors);
+    m.tint_wall(s.wire_nodes, colors, halo, sc.lookup != nullptr);
+  } else {
+    m.tint_wall({}, {}, {}, false);
+  }
+  for (const auto& c : s.contacts) {
+    add_sphere(lit, c.point, vs.contact_radius_m, {1.0f, 0.35f, 0.1f});
+    add_arrow(lit, c.point, c.force, c.force.norm() * vs.force_arrow_m_per_n, 0.25 * vs.contact_radius_m,
+              {1.0f, 0.95f, 0.3f});
+  }
+  if (s.target_radius_m > 0) add_sphere(lit, s.target, s.target_radius_m, {0.2f, 0.7f, 1.0f});
+
+  m.view_rt.ensure(cam.width, cam.height, GL_RGBA8, true);
+  glBindFramebuffer(GL_FRAMEBUFFER, m.view_rt.fbo);
+  glViewport(0, 0, cam.width, cam.height);
+  const float bg[4] = {0.07f, 0.08f, 0.11f, 1.0f};
+  glClearBufferfv(GL_COLOR, 0, bg);
+  const float depth_one = 1.0f;
+  glClearBufferfv(GL_DEPTH, 0, &depth_one);
+  const double ce = std::cos(cam.elevation_rad), se = std::sin(cam.elevation_rad);
+  const Vec3 eye = cam.target + cam.distance_m * Vec3(ce * std::sin(cam.azimuth_rad), -ce * std::cos(cam.azimuth_rad), se);
+  const Eigen::Matrix4d mvp = perspective(cam.fov_y_rad, static_cast<double>(cam.width) / cam.height,
+                                          0.01 * cam.distance_m, 10.0 * cam.distance_m) *
+                              look_at(eye, cam.target, Vec3::UnitZ());
+  glUseProgram(m.lit_prog);
+  set_mat4(m.lit_prog, "mvp", mvp);
+  glUniform3f(uniform(m.lit_prog, "eye"), static_cast<float>(eye.x()), static_cast<float>(eye.y()),
+              static_cast<float>(eye.z()));
+  glEnable(GL_DEPTH_TEST);
+  glDepthFunc(GL_LESS);
+  glDepthMask(GL_TRUE);
+  glDisable(GL_BLEND);
+  glDisable(GL_CULL_FACE);
+  glUniform1f(uniform(m.lit_prog, "alpha_scale"), 1.0f);
+  if (lit.count() > 0) {
+    glNamedBufferData(m.lit_vbo, static_cast<GLsizeiptr>(lit.data.size() * 4), lit.data.data(), GL_STREAM_DRAW);
+    glBindVertexArray(m.lit_vao);
+    glDrawArrays(GL_TRIANGLES, 0, static_cast<GLsizei>(lit.count()));
+  }
+  // The lumen, semi-transparent: far side (back faces) then near side (front faces), no depth write.
+  glEnable(GL_BLEND);
+  glBlendFuncSeparate(GL_SRC_ALPHA, GL_ONE_MINUS_SRC_ALPHA, GL_ONE, GL_ONE_MINUS_SRC_ALPHA);
+  glDepthMask(GL_FALSE);
+  glEnable(GL_CULL_FACE);
+  glUniform1f(uniform(m.lit_prog, "alpha_scale"), static_cast<float>(std::clamp(vs.vessel_alpha, 0.0, 1.0)));
+  glBindVertexArray(m.lumen_vao);
+  for (GLenum cull : {GL_FRONT, GL_BACK}) {
+    glCullFace(cull);
+    glDrawElements(GL_TRIANGLES, static_cast<GLsizei>(sc.lumen.facets.size() * 3), GL_UNSIGNED_INT, nullptr);
+  }
+  glDisable(GL_CULL_FACE);
+  glDepthMask(GL_TRUE);
+  glDisable(GL_BLEND);
+  Frame f = read_rgba(cam.width, cam.height);
+  if (glGetError() != GL_NO_ERROR) throw RenderError("render_3d: GL error");
+  if (vs.hud) draw_hud(f, s, vs.hud_scale, "3D");
+  return f;
+}
+
+}  // namespace endo::render

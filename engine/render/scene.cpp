@@ -1,0 +1,110 @@
+// The static scene (lumen, wall colouring, fluoroscopy background volume) and
+// the CPU ray march of the CT background (see render.h).
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include <Eigen/LU>
+
+#include "engine/error.h"
+#include "engine/render/render.h"
+
+namespace endo::render {
+
+Scene make_scene(anatomy::TriangleMesh lumen, anatomy::Volume ct, const anatomy::Mask& lumen_mask,
+                 const anatomy::CenterlineGraph& centerline, const anatomy::GradingWeights& weights,
+                 double blood_hu) {
+  if (lumen.vertices.empty() || lumen.facets.empty())
+    throw InputError("Scene.lumen", "an empty mesh", "a closed lumen surface with facets");
+  for (std::size_t i = 0; i < lumen.vertices.size(); ++i)
+    if (!lumen.vertices[i].allFinite())
+      throw InputError("Scene.lumen.vertices[" + std::to_string(i) + "]", "a non-finite vertex", "finite metres");
+  const int n = static_cast<int>(lumen.vertices.size());
+  for (std::size_t f = 0; f < lumen.facets.size(); ++f)
+    for (int v : lumen.facets[f])
+      if (v < 0 || v >= n)
+        throw InputError("Scene.lumen.facets[" + std::to_string(f) + "]", "vertex index " + std::to_string(v),
+                         "an index in [0, " + std::to_string(n) + ")");
+  if (ct.voxels.size() != ct.geometry.voxel_count())
+    throw InputError("Scene.ct", std::to_string(ct.voxels.size()) + " voxels",
+                     std::to_string(ct.geometry.voxel_count()) + " (the geometry's size)");
+  if (!lumen_mask.voxels.empty()) {
+    if (lumen_mask.geometry.size != ct.geometry.size || lumen_mask.voxels.size() != ct.voxels.size())
+      throw InputError("Scene.lumen_mask", "a mask whose size differs from the CT's", "the CT volume's geometry");
+    for (std::size_t i = 0; i < ct.voxels.size(); ++i)
+      if (lumen_mask.voxels[i]) ct.voxels[i] = static_cast<float>(blood_hu);
+  }
+  Scene scene;
+  scene.lumen_normals = anatomy::vertex_normals(lumen);
+  scene.weights = weights;
+  bool has_points = false;
+  for (const auto& b : centerline.branches) has_points = has_points || !b.points.empty();
+  if (has_points) {
+    anatomy::validate_grading_weights(weights, centerline);
+    scene.lookup = std::make_shared<anatomy::CenterlineLookup>(centerline);
+  }
+  scene.lumen = std::move(lumen);
+  scene.ct = std::move(ct);
+  return scene;
+}
+
+std::vector<float> ct_line_integrals(const anatomy::Volume& ct, const CArm& carm, double mu_water_per_m) {
+  validate_carm(carm);
+  const int W = carm.pixels_u, H = carm.pixels_v;
+  std::vector<float> out(static_cast<std::size_t>(W) * static_cast<std::size_t>(H), 0.0f);
+  const auto& g = ct.geometry;
+  if (ct.voxels.empty() || g.voxel_count() == 0) return out;
+  const CArmAxes axes = carm_axes(carm.primary_rad, carm.secondary_rad);
+  const Vec3 S = carm_source(carm), D = carm_detector_center(carm);
+  const double pu = carm.detector_width_m / W, pv = carm.detector_height_m / H;
+  const Eigen::Matrix3d to_index = g.direction.inverse();
+  const double step = g.spacing.minCoeff();  // one sample per smallest voxel edge (midpoint rule)
+  const Vec3 s_idx = g.physical_to_index(S);
+  const int nx = g.size[0], ny = g.size[1], nz = g.size[2];
+  auto sample = [&](const Vec3& q) {  // trilinear, clamped to the edge voxels
+    const double x = std::clamp(q.x(), 0.0, nx - 1.0), y = std::clamp(q.y(), 0.0, ny - 1.0),
+                 z = std::clamp(q.z(), 0.0, nz - 1.0);
+    const int i = std::min(static_cast<int>(x), std::max(nx - 2, 0)), j = std::min(static_cast<int>(y), std::max(ny - 2, 0)),
+              k = std::min(static_cast<int>(z), std::max(nz - 2, 0));
+    const double fx = x - i, fy = y - j, fz = z - k;
+    const int i1 = std::min(i + 1, nx - 1), j1 = std::min(j + 1, ny - 1), k1 = std::min(k + 1, nz - 1);
+    auto v = [&](int a, int b, int c) { return static_cast<double>(ct.voxels[g.linear_index(a, b, c)]); };
+    const double c00 = v(i, j, k) * (1 - fx) + v(i1, j, k) * fx, c10 = v(i, j1, k) * (1 - fx) + v(i1, j1, k) * fx;
+    const double c01 = v(i, j, k1) * (1 - fx) + v(i1, j, k1) * fx, c11 = v(i, j1, k1) * (1 - fx) + v(i1, j1, k1) * fx;
+    return (c00 * (1 - fy) + c10 * fy) * (1 - fz) + (c01 * (1 - fy) + c11 * fy) * fz;
+  };
+  for (int row = 0; row < H; ++row)
+    for (int col = 0; col < W; ++col) {
+      const Vec3 Q = D + axes.u * ((col - 0.5 * (W - 1)) * pu) + axes.v * ((row - 0.5 * (H - 1)) * pv);
+      const double len = (Q - S).norm();
+      const Vec3 dir = (Q - S) / len;
+      const Vec3 d_idx = (to_index * dir).cwiseQuotient(g.spacing);  // index units per metre
+      // Slab intersection with the voxel box [−0.5, size − 0.5] (Kay & Kajiya 1986).
+      double t0 = 0.0, t1 = len;
+      for (int a = 0; a < 3; ++a) {
+        const double lo = -0.5, hi = g.size[static_cast<std::size_t>(a)] - 0.5;
+        if (std::abs(d_idx[a]) < 1e-300) {
+          if (s_idx[a] < lo || s_idx[a] > hi) t1 = -1.0;
+          continue;
+        }
+        double ta = (lo - s_idx[a]) / d_idx[a], tb = (hi - s_idx[a]) / d_idx[a];
+        if (ta > tb) std::swap(ta, tb);
+        t0 = std::max(t0, ta);
+        t1 = std::min(t1, tb);
+      }
+      if (!(t1 > t0)) continue;
+      const int n = std::max(1, static_cast<int>(std::ceil((t1 - t0) / step)));
+      const double dt = (t1 - t0) / n;
+      double sum_hu_term = 0.0;
+      for (int s = 0; s < n; ++s) {
+        const double t = t0 + (s + 0.5) * dt;
+        // μ = μ_water (1 + HU/1000), clamped at 0 (definition of the Hounsfield unit).
+        sum_hu_term += std::max(0.0, 1.0 + sample(s_idx + d_idx * t) / 1000.0);
+      }
+      out[static_cast<std::size_t>(row) * static_cast<std::size_t>(W) + static_cast<std::size_t>(col)] =
+          static_cast<float>(mu_water_per_m * sum_hu_term * dt);
+    }
+  return out;
+}
+
+}  // namespace endo::render

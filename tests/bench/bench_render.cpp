@@ -1,0 +1,156 @@
+// Frames per second of each view at 1024 × 768 on the renal phantom's lumen
+// surface (~100k triangles, truth-mask marching cubes + Taubin), llvmpipe
+// limited to one thread (issue 5 acceptance: target ≥ 30 each).
+//
+// The background CT projection is computed once per C-arm angle (setup, and
+// timed separately in BM_FluoroBackground); the per-frame work is the vessel
+// pass, the wire pass, the composite with noise, read-back and the HUD.
+// ENDO_BENCH_RENDER_DIR=<dir> also writes one frame of each view there.
+#include <benchmark/benchmark.h>
+
+#include <cstdlib>
+#include <memory>
+#include <string>
+
+#include "engine/file_util.h"
+#include "engine/render/render.h"
+#include "tests/render/render_fixtures.h"
+
+namespace {
+
+using namespace endo::render;
+
+constexpr double kDeg = 3.14159265358979323846 / 180.0;
+
+struct World {
+  testing::PhantomScene ps;
+  std::unique_ptr<Renderer> renderer;
+  RenderSnapshot snapshot;
+  OrbitCamera camera;
+};
+
+World& world() {
+  static std::unique_ptr<World> w;
+  if (w) return *w;
+  w = std::make_unique<World>();
+  ContextParams cp;
+  cp.llvmpipe_threads = 1;
+  setenv("LP_NUM_THREADS", "1", 1);  // the bench's condition, whatever the caller's environment says
+  // 0.75 mm voxels: the whole renal lumen at ~100k facets.
+  w->ps = testing::renal_scene(0.75e-3, true);
+  w->renderer = std::make_unique<Renderer>(w->ps.scene, cp);
+  RenderSnapshot& s = w->snapshot;
+  s.wire_nodes = testing::wire_along_centerline(w->ps.phantom, 0.25, 4);
+  s.radiopaque_tip_nodes = 6;
+  s.contrast_on = true;
+  s.time_s = 83.2;
+  s.fluoro_time_s = 21.0;
+  s.feedback_force_n = 0.42;
+  s.carm.pixels_u = 1024;
+  s.carm.pixels_v = 768;
+  s.carm.detector_width_m = 0.40;
+  s.carm.detector_height_m = 0.30;
+  s.carm.primary_rad = 15 * kDeg;
+  s.carm.secondary_rad = -10 * kDeg;
+  const auto b = endo::anatomy::bounds(w->ps.scene->lumen);
+  s.carm.isocenter = 0.5 * (b[0] + b[1]);
+  s.target = w->ps.phantom.targets[0].second;
+  s.target_radius_m = 4e-3;
+  s.contacts = {{s.wire_nodes.back(), Eigen::Vector3d(0.0, 0.5, 0.1)}};
+  for (int i = 0; i < 200; ++i)  // a dent of 200 wall vertices, re-uploaded every frame
+    s.wall.push_back({i * 37 % static_cast<int>(w->ps.scene->lumen.vertices.size()), Eigen::Vector3d(0, 0, 0.5e-3)});
+  w->camera.target = s.carm.isocenter;
+  w->camera.azimuth_rad = 30 * kDeg;
+  w->camera.elevation_rad = 15 * kDeg;
+  w->camera.distance_m = 0.45;
+  w->camera.width = 1024;
+  w->camera.height = 768;
+  if (const char* dir = std::getenv("ENDO_BENCH_RENDER_DIR")) {
+    PngSequenceSink fluoro(dir, "bench_fluoro_"), view(dir, "bench_3d_");
+    fluoro.write(w->renderer->render_fluoro(s, FluoroSettings{}));
+    view.write(w->renderer->render_3d(s, w->camera, View3dSettings{}));
+    // Small frames for docs/images: the wire drifting off the centerline into the
+    // warning and dangerous zones near its tip, with contrast on and off.
+    RenderSnapshot d = s;
+    d.wire_nodes = testing::wire_along_centerline(w->ps.phantom, 0.25, 4, 0.05, 0.9);
+    d.contacts = {{d.wire_nodes.back(), Eigen::Vector3d(0.6, 0.0, -0.2)}};
+    d.tip_grade = endo::anatomy::Grade::Dangerous;
+    d.feedback_force_n = 0.63;
+    d.carm.pixels_u = 512;
+    d.carm.pixels_v = 384;
+    d.frame_index = 7;
+    PngSequenceSink docs(dir, "docs_");
+    docs.write(w->renderer->render_fluoro(d, FluoroSettings{}));
+    d.contrast_on = false;
+    docs.write(w->renderer->render_fluoro(d, FluoroSettings{}));
+    OrbitCamera cam = w->camera;
+    cam.width = 512;
+    cam.height = 384;
+    docs.write(w->renderer->render_3d(d, cam, View3dSettings{}));
+    cam.target = d.wire_nodes.back();
+    cam.distance_m = 0.12;
+    docs.write(w->renderer->render_3d(d, cam, View3dSettings{}));
+  }
+  return *w;
+}
+
+void BM_Fluoroscopy1024x768(benchmark::State& state) {
+  World& w = world();
+  FluoroSettings fs;
+  w.renderer->render_fluoro(w.snapshot, fs);  // background cached
+  RenderSnapshot s = w.snapshot;
+  for (auto _ : state) {
+    ++s.frame_index;
+    Frame f = w.renderer->render_fluoro(s, fs);
+    benchmark::DoNotOptimize(f.rgba.data());
+  }
+  state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+  state.counters["facets"] = static_cast<double>(w.ps.scene->lumen.facets.size());
+}
+
+void BM_View3d1024x768(benchmark::State& state) {
+  World& w = world();
+  View3dSettings vs;
+  OrbitCamera cam = w.camera;
+  for (auto _ : state) {
+    cam.azimuth_rad += 0.01;
+    Frame f = w.renderer->render_3d(w.snapshot, cam, vs);
+    benchmark::DoNotOptimize(f.rgba.data());
+  }
+  state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+  state.counters["facets"] = static_cast<double>(w.ps.scene->lumen.facets.size());
+}
+
+void BM_EncodePng1024x768(benchmark::State& state) {
+  World& w = world();
+  const Frame f = w.renderer->render_fluoro(w.snapshot, FluoroSettings{});
+  for (auto _ : state) {
+    auto png = encode_png(f);
+    benchmark::DoNotOptimize(png.data());
+  }
+  state.counters["bytes"] = static_cast<double>(encode_png(f).size());
+}
+
+// Once per C-arm angle: the CPU ray march of the CT background at 1024 × 768.
+void BM_FluoroBackground1024x768(benchmark::State& state) {
+  World& w = world();
+  CArm c = w.snapshot.carm;
+  for (auto _ : state) {
+    c.primary_rad += 1e-3;
+    auto L = ct_line_integrals(w.ps.scene->ct, c, 20.0);
+    benchmark::DoNotOptimize(L.data());
+  }
+  const auto& g = w.ps.scene->ct.geometry;
+  state.counters["voxels"] = static_cast<double>(g.voxel_count());
+}
+
+// Real time: llvmpipe rasterises in its own thread, so the calling thread's CPU time
+// undercounts the frame.
+BENCHMARK(BM_Fluoroscopy1024x768)->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
+BENCHMARK(BM_View3d1024x768)->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
+BENCHMARK(BM_EncodePng1024x768)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_FluoroBackground1024x768)->Unit(benchmark::kMillisecond)->Iterations(2);
+
+}  // namespace
+
+BENCHMARK_MAIN();
