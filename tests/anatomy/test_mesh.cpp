@@ -3,18 +3,12 @@
 #include <cmath>
 
 #include "engine/anatomy/mesh.h"
+#include "tests/anatomy/mesh_fixtures.h"
 
 namespace endo::anatomy {
 namespace {
 
-// A unit cube, outward-oriented: area 6, volume 1.
-TriangleMesh unit_cube() {
-  TriangleMesh m;
-  for (int k = 0; k < 8; ++k) m.vertices.emplace_back(k & 1, (k >> 1) & 1, (k >> 2) & 1);
-  m.facets = {{0, 2, 1}, {1, 2, 3}, {4, 5, 6}, {5, 7, 6}, {0, 1, 4}, {1, 5, 4},
-              {2, 6, 3}, {3, 6, 7}, {0, 4, 2}, {2, 4, 6}, {1, 3, 5}, {3, 7, 5}};
-  return m;
-}
+using fixtures::unit_cube;
 
 TEST(Mesh, CubeAreaAndVolume) {
   const TriangleMesh m = unit_cube();

@@ -5,19 +5,13 @@
 #include <numbers>
 
 #include "engine/anatomy/mesh_check.h"
+#include "tests/anatomy/mesh_fixtures.h"
 #include "engine/error.h"
 
 namespace endo::anatomy {
 namespace {
 
-// A unit cube, outward-oriented (the same as test_mesh.cpp).
-TriangleMesh unit_cube() {
-  TriangleMesh m;
-  for (int k = 0; k < 8; ++k) m.vertices.emplace_back(k & 1, (k >> 1) & 1, (k >> 2) & 1);
-  m.facets = {{0, 2, 1}, {1, 2, 3}, {4, 5, 6}, {5, 7, 6}, {0, 1, 4}, {1, 5, 4},
-              {2, 6, 3}, {3, 6, 7}, {0, 4, 2}, {2, 4, 6}, {1, 3, 5}, {3, 7, 5}};
-  return m;
-}
+using fixtures::unit_cube;
 
 // A torus of n × m quads split into triangles, consistently wound.
 TriangleMesh torus(int n, int m, double big_r, double small_r) {
