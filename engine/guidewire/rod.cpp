@@ -18,6 +18,12 @@ constexpr int kBand = 10;  // half bandwidth: a bending element spans dofs 4(i�
 constexpr double kTwoPi = 6.283185307179586476925286766559;
 constexpr double kMaxStrainJump = 2e-4;  // largest growth of max edge strain accepted per step
 
+// Speed (issue 3 benchmark): the element kernels, the frame update and the substep are
+// marked [[gnu::flatten]] because g++ 12 -O2 leaves many of the small fixed-size Eigen
+// kernels they use out of line (measured: ≈ 18 % of the step was call overhead); the
+// element Hessians use reciprocals instead of repeated divisions and only fill the H8
+// blocks the map to H11 reads; H·v is one symmetric band product after assembly.
+
 using Vec8 = Eigen::Matrix<double, 8, 1>;
 using Mat8 = Eigen::Matrix<double, 8, 8>;
 using Vec11 = Eigen::Matrix<double, 11, 1>;
@@ -53,6 +59,7 @@ struct RodWorkspace {
   cholmod_dense* E = nullptr;    // cholmod_solve2 workspace
   int n = 0;
   std::vector<int> col_first_row;  // max(0, c − kBand) per column
+  std::vector<int> col_offset;     // Ap[c] − col_first_row[c]: entry (r, c) of the band is at col_offset[c] + r
   std::vector<double> H;           // elastic Hessian in the band layout of A
   std::vector<double> Hv, grad, qdot, mdiag, fext, dfric;
   std::vector<double> dv_fixed;
@@ -76,7 +83,7 @@ struct RodWorkspace {
     cholmod_finish(&cc);
   }
   int index(int r, int c) const {  // r ≤ c, |r − c| ≤ kBand
-    return static_cast<int*>(A->p)[c] + (r - col_first_row[c]);
+    return col_offset[static_cast<size_t>(c)] + r;
   }
 };
 
@@ -212,7 +219,7 @@ struct EdgeGeom {
   const std::vector<double>* len;
 };
 
-void compute_edges(const RodState& s, std::vector<Vec3>& e, std::vector<Vec3>& t, std::vector<Vec3>& m1,
+[[gnu::flatten]] void compute_edges(const RodState& s, std::vector<Vec3>& e, std::vector<Vec3>& t, std::vector<Vec3>& m1,
                    std::vector<Vec3>& m2, std::vector<double>& len) {
   const size_t Ne = s.theta.size();
   for (size_t k = 0; k < Ne; ++k) {
@@ -229,7 +236,7 @@ void compute_edges(const RodState& s, std::vector<Vec3>& e, std::vector<Vec3>& t
 
 // Stretch of edge k (VERIFICATION A): E = ½ EA (|e|/|ē| − 1)² |ē|.
 // ∂E/∂e = EA ε t; ∂²E/∂e² = (EA/|ē|) t tᵀ + (EA ε/|e|)(I − t tᵀ), ε = |e|/|ē| − 1.
-double stretch_element(const RodModel& m, const EdgeGeom& g, int k, bool hess, Vec11& G, Mat11& H) {
+[[gnu::flatten]] double stretch_element(const RodModel& m, const EdgeGeom& g, int k, bool hess, Vec11& G, Mat11& H) {
   const size_t kk = static_cast<size_t>(k);
   const double lb = m.rest_length[kk], l = (*g.len)[kk], EA = m.EA[kk];
   const Vec3& t = (*g.t)[kk];
@@ -259,14 +266,21 @@ Eigen::Matrix<double, 6, 6> kappa_hessian(const Vec3& e0, const Vec3& e1, double
   gD.head<3>() = e1;
   gD.tail<3>() = e0;
   const double N = 2.0 * w.dot(e0.cross(e1));
-  Eigen::Matrix<double, 6, 6> HN = Eigen::Matrix<double, 6, 6>::Zero(), HD = Eigen::Matrix<double, 6, 6>::Zero();
-  const Mat3 sw = skew(w);
-  HN.block<3, 3>(0, 3) = -2.0 * sw;
-  HN.block<3, 3>(3, 0) = 2.0 * sw;
-  HD.block<3, 3>(0, 3) = Mat3::Identity();
-  HD.block<3, 3>(3, 0) = Mat3::Identity();
-  return HN / D - (gN * gD.transpose() + gD * gN.transpose()) / (D * D) - (N / (D * D)) * HD +
-         (2.0 * N / (D * D * D)) * (gD * gD.transpose());
+  // HN/D − (gN gDᵀ + gD gNᵀ)/D² − (N/D²) HD + (2N/D³) gD gDᵀ, with HN = 2 [[0, −[w]×], [[w]×, 0]]
+  // and HD = [[0, I], [I, 0]] written into their blocks (reciprocals instead of divisions).
+  const double iD = 1.0 / D, iD2 = iD * iD;
+  Eigen::Matrix<double, 6, 6> H;
+  H.noalias() = ((2.0 * N * iD2 * iD) * gD - iD2 * gN) * gD.transpose();
+  H.noalias() -= (iD2 * gD) * gN.transpose();
+  const Mat3 sw = (2.0 * iD) * skew(w);
+  const double nd = N * iD2;
+  H.block<3, 3>(0, 3) -= sw;
+  H.block<3, 3>(3, 0) += sw;
+  for (int k = 0; k < 3; ++k) {
+    H(k, 3 + k) -= nd;
+    H(3 + k, k) -= nd;
+  }
+  return H;
 }
 
 // Bending and twist at interior node i (1 … N−2), over local variables
@@ -286,7 +300,7 @@ Eigen::Matrix<double, 6, 6> kappa_hessian(const Vec3& e0, const Vec3& e1, double
 // ∂m_ref/∂e_j = κb_g/(2|e_j|), κb_g = 2 t0×t1/(1 + t0·t1). Its Hessian is the symmetric
 // part of the derivative of that gradient (the antisymmetric rest is the holonomy of
 // parallel transport, which the anchored frame does not see).
-double bend_twist_element(const RodModel& m, const RodState& s, const EdgeGeom& g, int i, bool hess,
+[[gnu::flatten]] double bend_twist_element(const RodModel& m, const RodState& s, const EdgeGeom& g, int i, bool hess,
                           Vec11& G11, Mat11& H11, double* e_bend, double* e_twist) {
   const size_t ii = static_cast<size_t>(i);
   const Vec3& e0 = (*g.e)[ii - 1];
@@ -294,9 +308,10 @@ double bend_twist_element(const RodModel& m, const RodState& s, const EdgeGeom& 
   const double lb0 = m.rest_length[ii - 1], lb1 = m.rest_length[ii];
   const double lbar = lb0 + lb1;
   const double D = lb0 * lb1 + e0.dot(e1);
-  const Vec3 kb = 2.0 * e0.cross(e1) / D;
-  const Mat3 dk0 = (-2.0 * skew(e1) - kb * e1.transpose()) / D;
-  const Mat3 dk1 = (2.0 * skew(e0) - kb * e0.transpose()) / D;
+  const double iD = 1.0 / D;
+  const Vec3 kb = (2.0 * iD) * e0.cross(e1);
+  const Mat3 dk0 = (-2.0 * skew(e1) - kb * e1.transpose()) * iD;
+  const Mat3 dk1 = (2.0 * skew(e0) - kb * e0.transpose()) * iD;
 
   Vec8 g8 = Vec8::Zero();
   Mat8 H8 = Mat8::Zero();
@@ -306,8 +321,8 @@ double bend_twist_element(const RodModel& m, const RodState& s, const EdgeGeom& 
     const size_t ej = ii - 1 + static_cast<size_t>(j);
     const Vec3& a = (*g.t)[ej];
     const double l = (*g.len)[ej];
+    const double il = 1.0 / l;
     const double c = m.EI[ej] / lbar;
-    const Mat3 sa = skew(a);
     Vec3 wj = Vec3::Zero();
     for (int comp = 0; comp < 2; ++comp) {
       const Vec3 u = comp == 0 ? Vec3((*g.m2)[ej]) : Vec3(-(*g.m1)[ej]);
@@ -317,12 +332,15 @@ double bend_twist_element(const RodModel& m, const RodState& s, const EdgeGeom& 
       Vec8 gf;
       gf.segment<3>(0) = dk0.transpose() * u;
       gf.segment<3>(3) = dk1.transpose() * u;
-      gf.segment<3>(3 * j) -= a.cross(u.cross(kb)) / l;  // (∂u/∂e_j)ᵀ κb = −a×(u×κb)/ℓ
+      gf.segment<3>(3 * j) -= il * a.cross(u.cross(kb));  // (∂u/∂e_j)ᵀ κb = −a×(u×κb)/ℓ
       gf(6 + j) = kb.dot(a.cross(u));                    // κb·∂u/∂θ_j
       gf(7 - j) = 0.0;
       g8 += c * r * gf;
       if (!hess) continue;
-      H8 += c * gf * gf.transpose();
+      // (rows 6–7 × columns 0–5 and rows 3–5 × columns 0–2 of H8 are never read: the
+      // map to H11 below mirrors the upper blocks)
+      H8.topRows<6>() += (c * gf.head<6>()) * gf.transpose();
+      H8.bottomRightCorner<2, 2>() += (c * gf.tail<2>()) * gf.tail<2>().transpose();
       wj += (c * r) * u;
     }
     if (!hess) continue;
@@ -330,7 +348,9 @@ double bend_twist_element(const RodModel& m, const RodState& s, const EdgeGeom& 
     // once with u → w_j = Σ_comp c r u (the weights c r folded in).
     const Vec3& u = wj;
     wsum += u;
-    const Mat3 Gu = -skew(u) * sa / l;  // Σ c r ∂u/∂e_j
+    // Σ c r ∂u/∂e_j = −[u]×[a]×/ℓ = ((u·a) I − a uᵀ)/ℓ
+    Mat3 Gu = (-il) * (a * u.transpose());
+    Gu.diagonal().array() += il * u.dot(a);
     const Vec3 au = a.cross(u);         // Σ c r ∂u/∂θ_j
     // cross terms J_κᵀ J_u + J_uᵀ J_κ
     Eigen::Matrix<double, 6, 3> JkG;
@@ -340,17 +360,24 @@ double bend_twist_element(const RodModel& m, const RodState& s, const EdgeGeom& 
     Jkau.head<3>() = dk0.transpose() * au;
     Jkau.tail<3>() = dk1.transpose() * au;
     H8.block<6, 3>(0, 3 * j) += JkG;
-    H8.block<3, 6>(3 * j, 0) += JkG.transpose();
+    if (j == 0)
+      H8.block<3, 6>(0, 0) += JkG.transpose();
+    else
+      H8.block<3, 3>(3, 3) += JkG.bottomRows<3>().transpose();
     H8.block<6, 1>(0, 6 + j) += Jkau;
-    H8.block<1, 6>(6 + j, 0) += Jkau.transpose();
     // κb·∂²u
     const Vec3 gg = a.cross(u.cross(kb));
-    const Mat3 symku = 0.5 * (kb * u.transpose() + u * kb.transpose()) - kb.dot(u) * Mat3::Identity();
-    H8.block<3, 3>(3 * j, 3 * j) += (a * gg.transpose() + gg * a.transpose() + sa.transpose() * symku * sa) / (l * l);
+    // [a]×ᵀ (sym(κb uᵀ) − (κb·u) I) [a]× = ½(p qᵀ + q pᵀ) − (κb·u)(|a|² I − a aᵀ),
+    // p = κb × a, q = u × a (since [a]×ᵀ v = v × a).
+    const Vec3 pk = kb.cross(a), qu = u.cross(a);
+    const double fu = kb.dot(u);
+    Mat3 Hjj = a * gg.transpose() + gg * a.transpose() + 0.5 * (pk * qu.transpose() + qu * pk.transpose()) +
+               fu * (a * a.transpose());
+    Hjj.diagonal().array() -= fu * a.squaredNorm();
+    H8.block<3, 3>(3 * j, 3 * j) += Hjj * (il * il);
     H8(6 + j, 6 + j) += -kb.dot(u);
-    const Vec3 mix = -a.cross(au.cross(kb)) / l;
+    const Vec3 mix = (-il) * a.cross(au.cross(kb));
     H8.block<3, 1>(3 * j, 6 + j) += mix;
-    H8.block<1, 3>(6 + j, 3 * j) += mix.transpose();
   }
   if (hess) H8.topLeftCorner<6, 6>() += kappa_hessian(e0, e1, D, wsum);
 
@@ -361,28 +388,30 @@ double bend_twist_element(const RodModel& m, const RodState& s, const EdgeGeom& 
     const Vec3& t1 = (*g.t)[ii];
     const double l0 = (*g.len)[ii - 1], l1 = (*g.len)[ii];
     const double chi = 1.0 + t0.dot(t1);
-    const Vec3 kbg = 2.0 * t0.cross(t1) / chi;
+    const double ichi = 1.0 / chi, il0 = 1.0 / l0, il1 = 1.0 / l1;
+    const Vec3 kbg = (2.0 * ichi) * t0.cross(t1);
     const double GJ = 0.5 * (m.GJ[ii - 1] + m.GJ[ii]);
     const double mt = s.theta[ii] - s.theta[ii - 1] + s.ref_twist[ii];
     const double c = 2.0 * GJ / lbar;
     Et = GJ * mt * mt / lbar;
     Vec8 gm;
-    gm.segment<3>(0) = kbg / (2.0 * l0);
-    gm.segment<3>(3) = kbg / (2.0 * l1);
+    gm.segment<3>(0) = (0.5 * il0) * kbg;
+    gm.segment<3>(3) = (0.5 * il1) * kbg;
     gm(6) = -1.0;
     gm(7) = 1.0;
     g8 += c * mt * gm;
     if (hess) {
       const Mat3 P0 = Mat3::Identity() - t0 * t0.transpose();
       const Mat3 P1 = Mat3::Identity() - t1 * t1.transpose();
-      const Mat3 dkg0 = (-2.0 * skew(t1) * P0 - kbg * (t1.transpose() * P0)) / (chi * l0);
-      const Mat3 dkg1 = (2.0 * skew(t0) * P1 - kbg * (t0.transpose() * P1)) / (chi * l1);
+      const Mat3 dkg0 = (-2.0 * skew(t1) * P0 - kbg * (t1.transpose() * P0)) * (ichi * il0);
+      const Mat3 dkg1 = (2.0 * skew(t0) * P1 - kbg * (t0.transpose() * P1)) * (ichi * il1);
       Eigen::Matrix<double, 6, 6> J;
-      J.block<3, 3>(0, 0) = dkg0 / (2.0 * l0) - kbg * t0.transpose() / (2.0 * l0 * l0);
-      J.block<3, 3>(0, 3) = dkg1 / (2.0 * l0);
-      J.block<3, 3>(3, 0) = dkg0 / (2.0 * l1);
-      J.block<3, 3>(3, 3) = dkg1 / (2.0 * l1) - kbg * t1.transpose() / (2.0 * l1 * l1);
-      H8 += c * gm * gm.transpose();
+      J.block<3, 3>(0, 0) = (0.5 * il0) * dkg0 - (0.5 * il0 * il0) * (kbg * t0.transpose());
+      J.block<3, 3>(0, 3) = (0.5 * il0) * dkg1;
+      J.block<3, 3>(3, 0) = (0.5 * il1) * dkg0;
+      J.block<3, 3>(3, 3) = (0.5 * il1) * dkg1 - (0.5 * il1 * il1) * (kbg * t1.transpose());
+      H8.topRows<6>() += (c * gm.head<6>()) * gm.transpose();
+      H8.bottomRightCorner<2, 2>() += (c * gm.tail<2>()) * gm.tail<2>().transpose();
       H8.topLeftCorner<6, 6>() += (c * mt * 0.5) * (J + J.transpose());
     }
   }
@@ -492,7 +521,7 @@ Eigen::MatrixXd rod_hessian_dense(const RodModel& m, const RodState& s) {
   return Hd;
 }
 
-void rod_update_frames(const RodModel& m, RodState& s) {
+[[gnu::flatten]] void rod_update_frames(const RodModel& m, RodState& s) {
   const size_t Ne = static_cast<size_t>(m.n_edges());
   for (size_t k = 0; k < Ne; ++k) {
     const Vec3 e = s.x[k + 1] - s.x[k];
@@ -569,6 +598,8 @@ RodState make_rod_state(const RodModel& m, const RodInput& input) {
     }
   }
   Ap[n] = pos;
+  w->col_offset.resize(static_cast<size_t>(n));
+  for (int c = 0; c < n; ++c) w->col_offset[static_cast<size_t>(c)] = Ap[c] - w->col_first_row[static_cast<size_t>(c)];
   w->L = cholmod_analyze(w->A, &w->cc);  // symbolic analysis, once per session
   if (!w->L) throw InputError("rod workspace", "CHOLMOD symbolic analysis failed", "a valid band pattern");
   // Four right-hand-side columns (only the first is used): cholmod_solve2 (SuiteSparse
@@ -637,11 +668,25 @@ void restore(RodState& s) {
   s.input = w.binput;
 }
 
+// Adds a local gradient G and Hessian H over dofs base … base+S−1 into the global
+// gradient and the upper band of H (through the precomputed column offsets).
+template <int S>
+inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat11& H) {
+  double* grad = w.grad.data() + base;
+  for (int a = 0; a < S; ++a) grad[a] += G(a);
+  double* band = w.H.data();
+  const int* off = w.col_offset.data() + base;
+  for (int b = 0; b < S; ++b) {
+    double* col = band + off[b] + base;  // entry (base + a, base + b) at col[a]
+    for (int a = 0; a <= b; ++a) col[a] += H(a, b);
+  }
+}
+
 // One implicit-Euler substep of size h towards the (already clamped) command `in`.
 // reg > 0 adds reg·diag(A) (counted fallback). Returns false when the factorisation
 // is not positive definite or the result is not finite (state then partly updated:
 // the caller restores it).
-bool substep(const RodModel& m, RodState& s, const RodInput& in, const ContactSet* contacts, double h,
+[[gnu::flatten]] bool substep(const RodModel& m, RodState& s, const RodInput& in, const ContactSet* contacts, double h,
              double reg, bool check_strain) {
   RodWorkspace& w = *s.work;
   const size_t N = static_cast<size_t>(m.n_nodes), Ne = N - 1;
@@ -660,19 +705,33 @@ bool substep(const RodModel& m, RodState& s, const RodInput& in, const ContactSe
 
   // (x, θ, frames) => grad, H (band), Hv
   std::fill(w.grad.begin(), w.grad.end(), 0.0);
-  std::fill(w.Hv.begin(), w.Hv.end(), 0.0);
   std::fill(w.H.begin(), w.H.end(), 0.0);
   const EdgeGeom g{&w.e, &w.t, &w.m1, &w.m2, &w.len};
   for_each_element(m, s, g, true, [&](int base, int size, const Vec11& G, const Mat11& H) {
-    for (int a = 0; a < size; ++a) {
-      const size_t r = static_cast<size_t>(base + a);
-      w.grad[r] += G(a);
-      double hv = 0.0;
-      for (int b = 0; b < size; ++b) hv += H(a, b) * w.qdot[static_cast<size_t>(base + b)];
-      w.Hv[r] += hv;
-      for (int b = a; b < size; ++b) w.H[static_cast<size_t>(w.index(base + a, base + b))] += H(a, b);
-    }
+    if (size == 7)
+      scatter_element<7>(w, base, G, H);
+    else
+      scatter_element<11>(w, base, G, H);
   });
+
+  // Hv = H·qdot from the symmetric band (upper triangle stored).
+  std::fill(w.Hv.begin(), w.Hv.end(), 0.0);
+  {
+    const double* band = w.H.data();
+    const double* q = w.qdot.data();
+    double* Hv = w.Hv.data();
+    for (size_t c = 0; c < n; ++c) {
+      const size_t r0 = static_cast<size_t>(w.col_first_row[c]);
+      const double* col = band + w.col_offset[c];  // entry (r, c) at col[r]
+      const double qc = q[c];
+      double acc = 0.0;
+      for (size_t r = r0; r < c; ++r) {
+        Hv[r] += col[r] * qc;
+        acc += col[r] * q[r];
+      }
+      Hv[c] += acc + col[c] * qc;
+    }
+  }
 
   // A = (1 + hα) M + (hβ + h²) H + h D_friction + h D_drag + h² K_contact
   const double cH = h * m.beta + h * h;
