@@ -1,0 +1,188 @@
+#include "engine/step.h"
+
+#include <cmath>
+
+namespace endo {
+
+namespace {
+
+using Eigen::Vector3d;
+
+bool finite(const Input& in) { return std::isfinite(in.insertion_m) && std::isfinite(in.rotation_rad); }
+
+// (rod) => nothing: every node position and velocity finite.
+bool rod_finite(const guidewire::RodState& rod) {
+  for (size_t k = 0; k < rod.x.size(); ++k)
+    if (!rod.x[k].allFinite() || !rod.v[k].allFinite()) return false;
+  return true;
+}
+
+void drop_contact(State& s, size_t k) {
+  s.in_contact[k] = 0;
+  s.wall_contacts[k] = contact::WallContact{};
+}
+
+// (proxies, wall) => wall_contacts, contacts: the wall response of node k and its
+// contact spring for the next rod step (see step.h). Returns true in contact.
+bool wall_stage(const Model& m, State& s, size_t k) {
+  const contact::Proxy& p = s.proxies[k];
+  if (p.kind == contact::ElementKind::Free || !(p.penetration > 0.0)) {
+    drop_contact(s, k);
+    return false;
+  }
+  contact::WallContact& wc = s.wall_contacts[k];
+  const Vector3d f = contact::contact_response(m.wall, m.anatomy->topology, p, m.coupling_stiffness,
+                                               m.params.wall_law, m.params.bisection, wc);
+  if (!wc.converged) ++s.faults.bisection_unconverged;
+  if (!f.allFinite()) {
+    ++s.faults.nonfinite_state;
+    drop_contact(s, k);
+    return false;
+  }
+  // Wall tangent stiffness at δ*: f_w(δ) = k_w (t/β)(exp(βδ/t) − 1) (wall_response.h,
+  // Fung 1967) ⇒ f_w'(δ) = k_w exp(βδ/t); β = 0: k_w.
+  double kt = wc.wall_stiffness;
+  const double beta = m.params.wall_law.beta;
+  if (beta > 0.0) {
+    double t = 0.0;
+    for (int i = 0; i < 3; ++i)
+      if (p.vertices[i] >= 0) t += p.weights[i] * m.wall.thickness[static_cast<size_t>(p.vertices[i])];
+    if (t > 0.0) kt *= std::exp(beta * wc.delta / t);
+  }
+  const double kc = m.coupling_stiffness;
+  const double keff = (kt > 0.0 && std::isfinite(kt)) ? kc * kt / (kc + kt) : kc;  // springs in series
+  const Vector3d n = p.normal;  // into the wall
+  s.contacts.force[k] = f;
+  s.contacts.stiffness[k] = keff * n * n.transpose();
+  s.contacts.normal[k] = -n;  // rod.h: from the wall into the lumen
+  s.in_contact[k] = 1;
+  return true;
+}
+
+// (contacts, rod.v) => friction, spin_torque: rod.h's regularised Coulomb law, the
+// forces the next rod step applies (rod_step forms them from the same data).
+void friction_stage(const Model& m, State& s) {
+  const guidewire::RodModel& r = m.rod;
+  const double vs = r.friction_velocity;
+  std::fill(s.spin_torque.begin(), s.spin_torque.end(), 0.0);
+  const size_t N = s.friction.size(), Ne = s.spin_torque.size();
+  for (size_t k = 0; k < N; ++k) {
+    s.friction[k].setZero();
+    const Vector3d& nrm = s.contacts.normal[k];
+    if (!(r.friction_mu > 0.0) || nrm.squaredNorm() == 0.0) continue;
+    const double mu_fn = r.friction_mu * std::abs(s.contacts.force[k].dot(nrm));
+    const Vector3d vt = s.rod.v[k] - nrm.dot(s.rod.v[k]) * nrm;
+    s.friction[k] = -mu_fn * vt / std::sqrt(vt.squaredNorm() + vs * vs);
+    for (int side = 0; side < 2; ++side) {
+      if ((side == 0 && k == 0) || (side == 1 && k == Ne)) continue;
+      const size_t e = side == 0 ? k - 1 : k;
+      const double rad = r.radius[e];
+      const double vsurf = rad * s.rod.omega[e];
+      s.spin_torque[e] += -0.5 * mu_fn * rad * vsurf / std::sqrt(vsurf * vsurf + vs * vs);
+    }
+  }
+}
+
+void zero_forces(State& s, Output& out) {
+  s.contacts.clear();
+  for (size_t k = 0; k < s.in_contact.size(); ++k) drop_contact(s, k);
+  out.axial_force_N = 0.0;
+  out.torque_Nm = 0.0;
+  out.contact_count = 0;
+  out.fault = true;
+}
+
+}  // namespace
+
+Output step(const Model& m, State& s, const Input& in) noexcept {
+  Output out;
+  if (!finite(in)) {
+    ++s.faults.nonfinite_input;
+    zero_forces(s, out);
+    return out;
+  }
+
+  // (a) (rod, contacts, input) => rod: implicit Euler, contact springs in the matrix.
+  guidewire::rod_step(m.rod, s.rod, guidewire::RodInput{in.insertion_m, in.rotation_rad}, &s.contacts);
+  s.input = in;
+  s.time += m.params.dt;
+  ++s.steps;
+  if (!rod_finite(s.rod)) {
+    ++s.faults.nonfinite_state;
+    zero_forces(s, out);
+    return out;
+  }
+
+  // (b, c) (rod.x, proxies, wall) => proxies, wall_contacts, contacts.
+  const anatomy::AnatomyModel& a = *m.anatomy;
+  const int held = guidewire::sheath_held_nodes(m.rod, guidewire::clamp_insertion(m.rod, in.insertion_m));
+  s.contacts.clear();
+  int contacts = 0;
+  for (size_t k = 0; k < s.proxies.size(); ++k) {
+    if (static_cast<int>(k) < held) {  // in the sheath: prescribed, not tracked
+      s.tracked[k] = 0;
+      drop_contact(s, k);
+      continue;
+    }
+    const Vector3d& hip = s.rod.x[k];
+    contact::Proxy& p = s.proxies[k];
+    if (!s.tracked[k]) {  // first contact with the anatomy: place from scratch (broad phase)
+      if (!contact::place_proxy(a.topology, a.lumen.vertices, m.boxes, p, hip)) {
+        ++s.faults.proxy_faults;
+        drop_contact(s, k);
+        continue;
+      }
+      s.tracked[k] = 1;
+    } else {
+      const contact::ProxyStatus st =
+          contact::update_proxy(a.topology, a.lumen.vertices, m.boxes, p, hip, m.params.proxy);
+      if (st == contact::ProxyStatus::Fault) {
+        ++s.faults.proxy_faults;
+        drop_contact(s, k);
+        continue;
+      }
+      if (st == contact::ProxyStatus::Relocalised) ++s.faults.relocalisations;
+    }
+    contacts += wall_stage(m, s, k) ? 1 : 0;
+  }
+
+  // (d) (contacts, rod.v) => friction, feedback.
+  friction_stage(m, s);
+  const Vector3d d = m.rod.entry_direction, e = m.rod.entry_point;
+  double axial = 0.0, moment = 0.0;
+  for (size_t k = 0; k < s.proxies.size(); ++k) {
+    if (!s.in_contact[k]) continue;
+    const Vector3d f = s.contacts.force[k] + s.friction[k];
+    axial += f.dot(d);
+    moment += (s.rod.x[k] - e).cross(f).dot(d);
+  }
+  for (size_t ed = 0; ed < s.spin_torque.size(); ++ed) {
+    if (s.spin_torque[ed] == 0.0) continue;
+    const Vector3d t = (s.rod.x[ed + 1] - s.rod.x[ed]).normalized();
+    moment += s.spin_torque[ed] * t.dot(d);
+  }
+  out.axial_force_N = -axial;
+  out.torque_Nm = -moment;
+  out.contact_count = contacts;
+  if (!std::isfinite(out.axial_force_N) || !std::isfinite(out.torque_Nm)) {
+    ++s.faults.nonfinite_state;
+    zero_forces(s, out);
+  }
+
+  // (e) (rod tip, centerline) => grade (seed 0 eq. 4: radial distance d from the
+  // nearest centerline point against its curvature-weighted thresholds).
+  out.tip_position = s.rod.x.back();
+  const anatomy::CenterlineLookup::Nearest np = a.centerline_lookup->nearest(out.tip_position);
+  out.tip_radial_distance = np.distance;
+  out.tip_branch = np.branch;
+  out.tip_grade = anatomy::grade(a.grading, np.distance, np.radius, np.curvature);
+  if (np.branch >= 0) {
+    const auto& pts = a.centerline.branches[static_cast<size_t>(np.branch)].points;
+    const size_t i = static_cast<size_t>(np.segment);
+    const double s0 = pts[i].arclength, s1 = i + 1 < pts.size() ? pts[i + 1].arclength : s0;
+    out.tip_arclength = s0 + np.t * (s1 - s0);
+  }
+  return out;
+}
+
+}  // namespace endo
