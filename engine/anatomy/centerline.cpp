@@ -452,18 +452,18 @@ std::vector<RawBranch> split_tree(const Grid& G, const std::vector<Index>& pred,
   (void)G;
   std::vector<RawBranch> out;
   // Work list: (start voxel = junction or root, first voxel after it, parent branch, starts at parent's start).
-  struct Todo {
+  struct WorkItem {
     Index start, first;
     int parent;
     int at_start;
   };
-  std::vector<Todo> todo;
+  std::vector<WorkItem> work;
   const std::vector<Index> rc = children(root);
-  for (std::size_t c = 0; c < rc.size(); ++c) todo.push_back({root, rc[c], c == 0 ? -1 : 0, c == 0 ? 0 : 1});
+  for (std::size_t c = 0; c < rc.size(); ++c) work.push_back({root, rc[c], c == 0 ? -1 : 0, c == 0 ? 0 : 1});
   // Depth-first: process in order, pushing children at the front of the remaining list.
   std::size_t pos = 0;
-  while (pos < todo.size()) {
-    const Todo t = todo[pos++];
+  while (pos < work.size()) {
+    const WorkItem t = work[pos++];
     RawBranch b;
     b.parent = t.parent;
     b.parent_point_is_start = t.at_start;
@@ -479,9 +479,9 @@ std::vector<RawBranch> split_tree(const Grid& G, const std::vector<Index>& pred,
     b.leaf = ch.empty();
     const int id = static_cast<int>(out.size());
     out.push_back(std::move(b));
-    std::vector<Todo> sub;
+    std::vector<WorkItem> sub;
     for (Index c : ch) sub.push_back({v, c, id, 0});
-    todo.insert(todo.begin() + static_cast<std::ptrdiff_t>(pos), sub.begin(), sub.end());
+    work.insert(work.begin() + static_cast<std::ptrdiff_t>(pos), sub.begin(), sub.end());
   }
   return out;
 }
