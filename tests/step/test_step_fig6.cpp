@@ -2,11 +2,16 @@
 // rises with the insertion velocity and with the included angle between wire and wall.
 #include <gtest/gtest.h>
 
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <numeric>
+#include <string>
 #include <vector>
+
+#include "engine/file_util.h"
 
 #include "tests/step/step_fixtures.h"
 
@@ -87,6 +92,20 @@ TEST(StepFig6, FeedbackRisesWithVelocityAndIncludedAngle) {
   }
   EXPECT_GE(spearman(v, fv), 0.9);
   EXPECT_GE(spearman(ang, fa), 0.9);
+  // ENDO_FIG6_CSV=path writes the two sweeps (scripts/plot_fig6 draws them).
+  if (const char* csv = std::getenv("ENDO_FIG6_CSV")) {
+    std::string text = "sweep,x,x_unit,axial_force_n\n";
+    char line[128];
+    for (size_t i = 0; i < v.size(); ++i) {
+      std::snprintf(line, sizeof line, "velocity,%.0f,mm/s,%.9g\n", v[i] * 1e3, fv[i]);
+      text += line;
+    }
+    for (size_t i = 0; i < ang.size(); ++i) {
+      std::snprintf(line, sizeof line, "angle,%.0f,deg,%.9g\n", ang[i], fa[i]);
+      text += line;
+    }
+    write_file_atomic(csv, text);
+  }
 }
 
 }  // namespace
