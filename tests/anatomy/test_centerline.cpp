@@ -18,20 +18,10 @@
 #include "engine/anatomy/centerline_lookup.h"
 #include "engine/error.h"
 
-// Counts heap allocations while g_count_allocations is set (the lookup's
-// nearest() runs in the 1 ms step and must not allocate). noinline keeps GCC
-// from pairing the inlined malloc/free with new/delete in its mismatch warning.
-namespace {
-std::atomic<long> g_allocations{0};
-std::atomic<bool> g_count_allocations{false};
-}  // namespace
-[[gnu::noinline]] void* operator new(std::size_t n) {
-  if (g_count_allocations.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(n ? n : 1)) return p;
-  throw std::bad_alloc();
-}
-[[gnu::noinline]] void operator delete(void* p) noexcept { std::free(p); }
-[[gnu::noinline]] void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+// The lookup's nearest() runs in the 1 ms step and must not allocate.
+#include "tests/allocation_counter.h"
+
+using endo::test_support::heap_allocations;
 
 namespace endo::anatomy {
 namespace {
@@ -491,18 +481,16 @@ TEST(CenterlineLookup, NearestDoesNotAllocate) {
   std::vector<V> q;
   for (int n = 0; n < 10000; ++n) q.emplace_back(u(rng), u(rng), u(rng));  // inside and outside the grid
   double sum = 0.0;
-  g_allocations = 0;
-  g_count_allocations = true;
+  const long before = heap_allocations();
   for (const V& x : q) sum += lookup.nearest(x).distance;
-  g_count_allocations = false;
-  EXPECT_EQ(g_allocations.load(), 0);
+  EXPECT_EQ(heap_allocations() - before, 0);
   EXPECT_GT(sum, 0.0);
   // The counter works: a vector allocates.
-  g_count_allocations = true;
+  const long probe = heap_allocations();
   std::vector<int>* v = new std::vector<int>(10);
-  g_count_allocations = false;
+  const long after_probe = heap_allocations();
   delete v;
-  EXPECT_GE(g_allocations.load(), 1);
+  EXPECT_GE(after_probe - probe, 1);
 }
 
 TEST(CenterlineLookup, InterpolatesRadiusCurvatureAndTangent) {

@@ -12,20 +12,9 @@
 #include "engine/contact/wall_response.h"
 #include "tests/contact/contact_fixtures.h"
 
-namespace {
-std::atomic<long> g_allocations{0};
-}
+#include "tests/allocation_counter.h"
 
-void* operator new(std::size_t n) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t n) { return operator new(n); }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+using endo::test_support::heap_allocations;
 
 namespace endo::contact {
 namespace {
@@ -60,9 +49,9 @@ TEST(ContactAllocation, NoAllocationInProxyUpdatesAndBisections) {
     }
   };
   for (int i = 0; i < 2000; ++i) step(i, false);  // warm-up
-  const long before = g_allocations.load();
+  const long before = heap_allocations();
   for (int i = 0; i < 10000 / kNodes; ++i) step(2000 + i, true);  // 10,000 updates + responses
-  const long after = g_allocations.load();
+  const long after = heap_allocations();
   EXPECT_EQ(after - before, 0);
   // The run covered free motion, contact and releases.
   EXPECT_GT(statuses[static_cast<int>(ProxyStatus::Free)], 1000);

@@ -9,24 +9,9 @@
 
 #include "tests/step/step_fixtures.h"
 
-// The replaced operators pair malloc with free; GCC 12 sees the inlined
-// std::string code call our new and warns falsely on the delete.
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
+#include "tests/allocation_counter.h"
 
-namespace {
-std::atomic<long> g_allocations{0};
-}
-
-void* operator new(std::size_t n) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t n) { return operator new(n); }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+using endo::test_support::heap_allocations;
 
 namespace endo {
 namespace {
@@ -37,20 +22,20 @@ TEST(StepAlloc, ThousandStepsWithWallContactAllocateNothing) {
   // Warm-up: 45 mm at 20 mm/s, up to where the wire meets the iliac wall.
   int i = 1;
   for (; i <= 2250; ++i) step(m, s, Input{0.02 * i * 1e-3, 0.0});
-  const long before = g_allocations.load();
+  const long before = heap_allocations();
   int contacts = 0;
   for (int j = 0; j < 1000; ++j, ++i) {
     const Output o = step(m, s, Input{0.02 * i * 1e-3, 0.3 * std::sin(i * 1e-3)});
     contacts += o.contact_count;
   }
-  const long after = g_allocations.load();
+  const long after = heap_allocations();
   EXPECT_EQ(after - before, 0);
   EXPECT_GT(contacts, 0);  // the counted steps include wall contact and the bisection
   // The counter works: an allocation here is seen.
-  const long c0 = g_allocations.load();
+  const long c0 = heap_allocations();
   volatile std::size_t n = 10;
   std::vector<int> v(n, 1);
-  EXPECT_GT(g_allocations.load(), c0);
+  EXPECT_GT(heap_allocations(), c0);
   EXPECT_EQ(v[n - 1], 1);
 }
 

@@ -1,0 +1,29 @@
+// Counting replacement of the global operator new/delete, for the tests that
+// prove a 1 ms-step path allocates nothing (DESIGN.md "One haptic step").
+//
+// Include it in exactly one translation unit of a test executable (each
+// tests/<module>/test_*.cpp is its own executable). Every operator new in the
+// process is counted; a test reads heap_allocations() before and after the
+// code under test. noinline keeps GCC 12 from pairing the inlined malloc/free
+// with new/delete in its (false) mismatched-new-delete warning.
+#pragma once
+
+#include <atomic>
+#include <cstdlib>
+#include <new>
+
+namespace endo::test_support {
+inline std::atomic<long> heap_allocation_count{0};
+inline long heap_allocations() { return heap_allocation_count.load(std::memory_order_relaxed); }
+}  // namespace endo::test_support
+
+[[gnu::noinline]] void* operator new(std::size_t n) {
+  endo::test_support::heap_allocation_count.fetch_add(1, std::memory_order_relaxed);
+  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
+  throw std::bad_alloc();
+}
+[[gnu::noinline]] void* operator new[](std::size_t n) { return operator new(n); }
+[[gnu::noinline]] void operator delete(void* p) noexcept { std::free(p); }
+[[gnu::noinline]] void operator delete[](void* p) noexcept { std::free(p); }
+[[gnu::noinline]] void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+[[gnu::noinline]] void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
