@@ -56,4 +56,10 @@ struct State {
 // A straight wire lying in the sheath (insertion 0), no contact.
 State make_state(const Model& model, const Input& initial = {});
 
+// FNV-1a 64 over the bytes of everything step() carries from one step to the
+// next (rod positions, velocities, angles and frames, proxies, contact set,
+// friction, input, time, step count): two states with the same digest are,
+// for replay and determinism checks, bit-identical. Allocation-free.
+std::uint64_t state_digest(const State& state) noexcept;
+
 }  // namespace endo
