@@ -632,7 +632,7 @@ void hline(std::string& out, const TimeFrame& f, double v, const char* color, co
   out += "<line class=\"" + cls + "\" data-value=\"" + json_number(v) + "\" x1=\"" + px(f.left) + "\" y1=\"" +
          px3(y) + "\" x2=\"" + px(f.left + f.width) + "\" y2=\"" + px3(y) + "\" stroke=\"" + color +
          "\" stroke-dasharray=\"6 4\"/>";
-  out += "<text x=\"" + px(f.left + f.width - 4) + "\" y=\"" + px(y - 3) + "\" text-anchor=\"end\" fill=\"" + color +
+  out += "<text x=\"" + px(f.left + 6) + "\" y=\"" + px(y - 3) + "\" fill=\"" + color +
          "\">" + html_escape(label) + "</text>\n";
 }
 
@@ -647,6 +647,7 @@ std::string force_svg(const ReportInput& in) {
   if (in.samples.empty()) return no_samples_svg("force-plot", "force over time");
   TimeFrame f;
   std::tie(f.t0, f.t1) = time_span(in);
+  f.top = 26;
   double vmax = 0.0;
   for (const Sample& s : in.samples) {
     if (std::isfinite(s.contact_force)) vmax = std::max(vmax, s.contact_force);
@@ -678,12 +679,12 @@ std::string force_svg(const ReportInput& in) {
            px(f.top + 8) + "Z\" fill=\"" + color + "\"><title>" + event_kind_name(e.kind) + " at " + human(e.time) +
            " s</title></path>\n";
   }
-  out += "<g font-size=\"11\"><line x1=\"" + px(f.left + 8) + "\" y1=\"" + px(f.top + 10) + "\" x2=\"" +
-         px(f.left + 28) + "\" y2=\"" + px(f.top + 10) + "\" stroke=\"#1f5fbf\" stroke-width=\"2\"/><text x=\"" +
-         px(f.left + 32) + "\" y=\"" + px(f.top + 14) + "\">contact force</text><line x1=\"" + px(f.left + 128) +
-         "\" y1=\"" + px(f.top + 10) + "\" x2=\"" + px(f.left + 148) + "\" y2=\"" + px(f.top + 10) +
-         "\" stroke=\"#7a7a7a\" stroke-width=\"2\"/><text x=\"" + px(f.left + 152) + "\" y=\"" + px(f.top + 14) +
-         "\">feedback force</text></g>\n";
+  const double ly = f.top - 10;  // legend above the frame
+  out += "<g font-size=\"11\"><line x1=\"" + px(f.left + 8) + "\" y1=\"" + px(ly) + "\" x2=\"" + px(f.left + 28) +
+         "\" y2=\"" + px(ly) + "\" stroke=\"#1f5fbf\" stroke-width=\"2\"/><text x=\"" + px(f.left + 32) + "\" y=\"" +
+         px(ly + 4) + "\">contact force</text><line x1=\"" + px(f.left + 128) + "\" y1=\"" + px(ly) + "\" x2=\"" +
+         px(f.left + 148) + "\" y2=\"" + px(ly) + "\" stroke=\"#7a7a7a\" stroke-width=\"2\"/><text x=\"" +
+         px(f.left + 152) + "\" y=\"" + px(ly + 4) + "\">feedback force</text></g>\n";
   out += "</svg>\n";
   return out;
 }
@@ -925,8 +926,11 @@ std::string view_svg(const ReportInput& in, const View& view, const ViewFrame& f
       const double x = X(t.point), y = Y(t.point);
       const double r = std::max(3.0, t.success_radius * f.scale);
       out += "<circle class=\"target\" cx=\"" + px(x) + "\" cy=\"" + px(y) + "\" r=\"" + px(r) +
-             "\" fill=\"none\" stroke=\"#000\" stroke-dasharray=\"3 2\"/><text x=\"" + px(x + r + 3) + "\" y=\"" +
-             px(y + 4) + "\">" + html_escape(t.name) + "</text>\n";
+             "\" fill=\"none\" stroke=\"#000\" stroke-dasharray=\"3 2\"/>";
+      // The name beside the circle, on the side with room for it (≈ 6 px a character).
+      const bool right = x + r + 3 + 6.0 * static_cast<double>(t.name.size()) <= f.left + f.width;
+      out += "<text x=\"" + px(right ? x + r + 3 : x - r - 3) + "\" y=\"" + px(y + 4) + "\" text-anchor=\"" +
+             (right ? "start" : "end") + "\">" + html_escape(t.name) + "</text>\n";
     }
   }
 
@@ -937,7 +941,7 @@ std::string view_svg(const ReportInput& in, const View& view, const ViewFrame& f
          px(f.left + f.width / 2) + "\" y=\"" + px(f.top + 14) + "\" text-anchor=\"middle\" font-weight=\"bold\">S</text>\n";
   double bar_mm = 10.0;
   for (double c : {10.0, 20.0, 50.0, 100.0})
-    if (c * 1e-3 * f.scale <= f.width / 3) bar_mm = c;
+    if (c * 1e-3 * f.scale <= 130.0) bar_mm = c;  // the same bar in both views
   const double bar = bar_mm * 1e-3 * f.scale, by = f.top + f.height + 16;
   out += "<line x1=\"" + px(f.left) + "\" y1=\"" + px(by) + "\" x2=\"" + px(f.left + bar) + "\" y2=\"" + px(by) +
          "\" stroke=\"#000\" stroke-width=\"2\"/><text x=\"" + px(f.left + bar + 6) + "\" y=\"" + px(by + 4) + "\">" +
@@ -992,6 +996,11 @@ std::string path_svgs(const ReportInput& in) {
     f.u0 = lo[v.u_axis];
     f.z1 = hi[2];
     f.width = (hi[v.u_axis] - lo[v.u_axis]) * scale;
+    constexpr double kMinWidth = 260.0;  // room for the title, the labels and a scale bar
+    if (f.width < kMinWidth) {
+      f.u0 -= (kMinWidth - f.width) / 2.0 / scale;
+      f.width = kMinWidth;
+    }
     f.height = range_z * scale;
     out += view_svg(in, v, f, entry);
   }

@@ -6,15 +6,19 @@
 
 #include <charconv>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <limits>
 #include <random>
 #include <regex>
+#include <set>
 #include <stdexcept>
 #include <string>
 #include <string_view>
 #include <unistd.h>
+
+#include <Eigen/Geometry>
 #include <vector>
 
 #include "engine/anatomy/grading.h"
@@ -789,6 +793,58 @@ TEST(Report, TipPathProjectionsAreOrientedAndGraded) {
   EXPECT_TRUE(found);
 }
 
+TEST(Report, LumenSilhouetteOfACylinderIsItsOutline) {
+  // An open cylinder along z (radius 10 mm, 50 mm long, 24 sides with vertices
+  // at 0° and 180°): in AP the silhouette is the two lines x = ±R and the two
+  // end rims (boundary edges) seen edge-on as horizontal lines.
+  anatomy::TriangleMesh m;
+  const int sides = 24, rings = 11;
+  const double R = 0.01, L = 0.05;
+  for (int k = 0; k < rings; ++k)
+    for (int j = 0; j < sides; ++j) {
+      const double phi = 2.0 * M_PI * j / sides;
+      m.vertices.emplace_back(R * std::cos(phi), R * std::sin(phi), L * k / (rings - 1));
+    }
+  for (int k = 0; k + 1 < rings; ++k)
+    for (int j = 0; j < sides; ++j) {
+      const int a = k * sides + j, b = k * sides + (j + 1) % sides, c = a + sides, d = b + sides;
+      m.facets.push_back({a, b, d});
+      m.facets.push_back({a, d, c});
+    }
+  ReportInput in = basic_input(nullptr);
+  in.samples.clear();
+  in.lumen = &m;
+  const std::string html = report_html(in);
+  for (const char* svg : {"path-ap", "path-lateral"}) {
+    const std::vector<std::string> paths = tags_in_svg(html, svg, "path");
+    std::string d;
+    for (const auto& p : paths)
+      if (p.find("class=\"lumen-outline\"") != std::string::npos) d = attr(p, "d");
+    ASSERT_FALSE(d.empty()) << svg;
+    const std::regex seg("M([-0-9.]+) ([-0-9.]+)L([-0-9.]+) ([-0-9.]+)");
+    std::set<double> xs, ys;
+    double vertical = 0.0;
+    int count = 0;
+    for (auto it = std::sregex_iterator(d.begin(), d.end(), seg); it != std::sregex_iterator(); ++it, ++count) {
+      const double x0 = std::stod((*it)[1]), y0 = std::stod((*it)[2]), x1 = std::stod((*it)[3]), y1 = std::stod((*it)[4]);
+      if (x0 == x1) {
+        xs.insert(x0);
+        vertical += std::abs(y1 - y0);
+      } else {
+        ASSERT_EQ(y0, y1) << svg << ": a segment that is neither an outline nor a rim";
+        ys.insert(y0);
+      }
+    }
+    ASSERT_EQ(xs.size(), 2u) << svg;
+    ASSERT_EQ(ys.size(), 2u) << svg;
+    const double width = *xs.rbegin() - *xs.begin(), height = *ys.rbegin() - *ys.begin();
+    EXPECT_NEAR(height / width, L / (2 * R), 0.02) << svg;
+    EXPECT_NEAR(vertical, 2 * height, 1.01) << svg;  // both outlines cover the whole length
+    // 2 outlines of 10 edges; 2 rims of 24 edges, front and back halves drawn once.
+    EXPECT_EQ(count, 2 * (rings - 1) + 2 * (sides / 2)) << svg;
+  }
+}
+
 // ---------------------------------------------------------------------------
 // Files
 
@@ -889,6 +945,194 @@ TEST(Report, TenMinuteSessionPageStaysSmall) {
   RecordProperty("html_bytes", static_cast<int>(html.size()));
   RecordProperty("json_bytes", static_cast<int>(json.size()));
   std::printf("10-minute session: HTML %zu bytes, JSON %zu bytes\n", html.size(), json.size());
+}
+
+// ---------------------------------------------------------------------------
+// A plausible session on the library's renal scenario: the tip follows the
+// phantom's analytic centerline from the femoral entry up the aorta, overshoots
+// the left renal ostium, probes against the wall, is pulled back and rotated,
+// enters the renal artery and reaches the hilum. Offsets from the centerline,
+// grades (seed 0 eq. 4 with the scenario's weights), contact forces,
+// fluoroscopy and contrast follow from that motion; metrics, events and score
+// come from the real compute_metrics / detect_events / score_session. With
+// ENDO_REPORT_EXAMPLE_DIR set the report is written there (docs/examples).
+
+struct PathPoint {
+  Eigen::Vector3d p;
+  double r, c, s;
+};
+
+std::vector<PathPoint> along(const std::vector<anatomy::CenterlinePoint>& pts, std::size_t from, std::size_t to,
+                             std::vector<PathPoint> out = {}) {
+  for (std::size_t i = from; i < to; ++i) {
+    const double s = out.empty() ? 0.0 : out.back().s + (pts[i].position - out.back().p).norm();
+    if (!out.empty() && s == out.back().s) continue;
+    out.push_back({pts[i].position, pts[i].radius, pts[i].curvature, s});
+  }
+  return out;
+}
+
+PathPoint at(const std::vector<PathPoint>& path, double s) {
+  s = std::clamp(s, 0.0, path.back().s);
+  const auto it = std::lower_bound(path.begin(), path.end(), s, [](const PathPoint& a, double v) { return a.s < v; });
+  if (it == path.begin()) return path.front();
+  const PathPoint& b = *it;
+  const PathPoint& a = *(it - 1);
+  const double u = (s - a.s) / (b.s - a.s);
+  return {a.p + u * (b.p - a.p), a.r + u * (b.r - a.r), a.c + u * (b.c - a.c), s};
+}
+
+// Minimum-jerk interpolation (Flash & Hogan 1985): 10τ³ − 15τ⁴ + 6τ⁵.
+double min_jerk(double a, double b, double tau) {
+  tau = std::clamp(tau, 0.0, 1.0);
+  return a + (b - a) * tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau);
+}
+
+TEST(Report, PlausibleRenalSessionReport) {
+  const std::string file = std::string(ENDO_SOURCE_DIR) + "/scenarios/renal_artery_cannulation.yaml";
+  ValidateOptions vo;
+  vo.check_phantom_geometry = false;
+  const Scenario sc = load_scenario(file, vo);
+  ASSERT_EQ(sc.targets.size(), 1u);
+  anatomy::PhantomParams pp = sc.anatomy.phantom;
+  pp.spacing = Eigen::Vector3d::Constant(4e-3);
+  pp.supersampling = 1;
+  pp.noise_sigma_hu = 0.0;
+  pp.threads = 1;
+  pp = anatomy::cropped_phantom_params(pp, 4e-3);
+  const anatomy::Phantom ph = anatomy::make_phantom(pp);
+  const anatomy::CenterlineGraph& g = ph.truth_centerline;
+  int target_branch = -1;
+  for (std::size_t b = 0; b < g.branches.size(); ++b)
+    if (g.branches[b].name == sc.targets[0].branch) target_branch = static_cast<int>(b);
+  ASSERT_GE(target_branch, 0);
+  const int aorta = g.branches[static_cast<std::size_t>(target_branch)].parent;
+  ASSERT_GE(aorta, 0);
+  // Entry → ostium (up the parent chain), then the renal branch; and the aorta beyond the ostium.
+  std::vector<int> chain;
+  for (int b = aorta; b >= 0; b = g.branches[static_cast<std::size_t>(b)].parent) chain.insert(chain.begin(), b);
+  std::vector<PathPoint> main_path;
+  for (std::size_t k = 0; k < chain.size(); ++k) {
+    const auto& br = g.branches[static_cast<std::size_t>(chain[k])];
+    const std::size_t end = k + 1 < chain.size()
+                                ? static_cast<std::size_t>(g.branches[static_cast<std::size_t>(chain[k + 1])].parent_point) + 1
+                                : static_cast<std::size_t>(g.branches[static_cast<std::size_t>(target_branch)].parent_point) + 1;
+    main_path = along(br.points, 0, end, std::move(main_path));
+  }
+  const double s_ostium = main_path.back().s;
+  const auto& renal = g.branches[static_cast<std::size_t>(target_branch)].points;
+  main_path = along(renal, 0, renal.size(), std::move(main_path));
+  const double s_end = main_path.back().s;
+  const auto& ab = g.branches[static_cast<std::size_t>(aorta)].points;
+  const std::vector<PathPoint> overshoot =
+      along(ab, static_cast<std::size_t>(g.branches[static_cast<std::size_t>(target_branch)].parent_point), ab.size());
+
+  // Phases: {t0, t1, curve (0 main, 1 aorta beyond the ostium), s0, s1}.
+  struct Phase {
+    double t0, t1;
+    int curve;
+    double s0, s1;
+  };
+  const double s_renal_in = s_ostium + 0.012;
+  const std::vector<Phase> phases = {
+      {0.0, 4.0, 0, 0.0, 0.0},                      // prepare
+      {4.0, 14.0, 0, 0.0, 0.45 * s_ostium},         // advance
+      {14.0, 18.0, 0, 0.45 * s_ostium, 0.45 * s_ostium},  // look (contrast)
+      {18.0, 28.0, 0, 0.45 * s_ostium, s_ostium},   // to the ostium level
+      {28.0, 33.0, 1, 0.0, 0.03},                   // overshoot up the aorta, against the wall
+      {33.0, 37.0, 1, 0.03, 0.0},                   // pull back
+      {37.0, 41.0, 0, s_ostium, s_ostium},          // rotate the tip towards the ostium
+      {41.0, 46.0, 0, s_ostium, s_renal_in},        // engage the ostium (the bend)
+      {46.0, 56.0, 0, s_renal_in, s_end - 0.002},   // to the hilum
+      {56.0, 60.0, 0, s_end - 0.002, s_end - 0.002},  // hold
+  };
+  const Eigen::Vector3d target = sc.targets[0].point;
+  const double dt = 1e-3;
+  const std::size_t n = 60000;
+  std::mt19937_64 rng(sc.seed);
+  std::normal_distribution<double> noise(0.0, 1.0);
+  std::vector<Sample> samples(n);
+  Eigen::Vector3d prev = Eigen::Vector3d::Zero();
+  for (std::size_t i = 0; i < n; ++i) {
+    const double t = static_cast<double>(i) * dt;
+    const Phase* ph_ = &phases.back();
+    for (const Phase& p : phases)
+      if (t >= p.t0 && t < p.t1) ph_ = &p;
+    const double tau = (t - ph_->t0) / (ph_->t1 - ph_->t0);
+    const double s = min_jerk(ph_->s0, ph_->s1, tau);
+    const PathPoint c = ph_->curve == 0 ? at(main_path, s) : at(overshoot, s);
+    const PathPoint ahead = ph_->curve == 0 ? at(main_path, s + 1e-3) : at(overshoot, s + 1e-3);
+    const PathPoint behind = ph_->curve == 0 ? at(main_path, s - 1e-3) : at(overshoot, s - 1e-3);
+    Eigen::Vector3d tangent = ahead.p - behind.p;
+    tangent.normalize();
+    Eigen::Vector3d normal = tangent.cross(Eigen::Vector3d::UnitY());
+    if (normal.norm() < 1e-6) normal = tangent.cross(Eigen::Vector3d::UnitX());
+    normal.normalize();
+    const Eigen::Vector3d binormal = tangent.cross(normal);
+    // Radial offset as a fraction of r: wandering, pressed to the wall while
+    // overshooting and while engaging the bend.
+    double f = 0.22 + 0.12 * std::sin(0.9 * t) + 0.05 * std::sin(3.1 * t);
+    if (ph_ == &phases[4]) f = min_jerk(f, 0.93, 4.0 * tau);
+    if (ph_ == &phases[5]) f = min_jerk(0.93, f, 3.0 * tau);
+    if (ph_ == &phases[7]) f = 0.5 + 0.38 * std::sin(M_PI * tau);
+    const double phi = 0.4 * t + (t >= 37.0 ? 1.2 : 0.0);
+    const Eigen::Vector3d tip = c.p + f * c.r * (std::cos(phi) * normal + std::sin(phi) * binormal);
+    Sample& smp = samples[i];
+    smp.time = t;
+    const double wire_s = ph_->curve == 0 ? s : s_ostium + s;
+    smp.insertion = wire_s + 0.004 * f;  // the wire bows against the wall
+    smp.rotation = t < 37.0 ? 0.0 : min_jerk(0.0, 1.2, (t - 37.0) / 4.0);
+    smp.tip_position = {tip.x(), tip.y(), tip.z()};
+    smp.tip_speed = i == 0 ? 0.0 : (tip - prev).norm() / dt;
+    prev = tip;
+    const double contact = std::max(0.0, (f - 0.7) / 0.3);
+    smp.contact_force = contact > 0.0 ? std::max(0.0, 1.25 * contact + 0.03 * noise(rng)) : 0.0;
+    smp.contact_count = contact > 0.0 ? 1 + static_cast<std::int32_t>(6 * contact) : 0;
+    smp.feedback_force = 0.75 * smp.contact_force + (smp.tip_speed > 1e-3 ? 0.04 : 0.0);
+    smp.grade = anatomy::grade(sc.bake.grading, f * c.r, c.r, c.c);
+    const bool moving = smp.tip_speed > 1e-3;
+    smp.fluoroscopy_on = moving || (t >= 14.0 && t < 16.0) || (t >= 37.0 && t < 41.0);
+    smp.contrast_flow = ((t >= 14.5 && t < 16.0) || (t >= 38.0 && t < 39.5)) ? 2e-6 : 0.0;
+    smp.target_distance = (tip - target).norm();
+  }
+  const MetricParams mp = metric_params(sc);
+  ReportInput in;
+  in.scenario = &sc;
+  in.session.id = 17;
+  in.session.trainee_id = 3;
+  in.session.scenario_id = sc.id;
+  in.session.scenario_digest = sc.digest;
+  in.session.seed = sc.seed;
+  in.session.input_source = "script";
+  in.session.started_utc = "2026-12-12T14:00:00Z";
+  in.session.ended_utc = "2026-12-12T14:01:00Z";
+  in.session.status = SessionStatus::Complete;
+  in.session.samples = static_cast<std::int64_t>(n);
+  in.samples = samples;
+  in.metrics = compute_metrics(samples, mp);
+  in.events = detect_events(samples, mp);
+  in.score = score_session(in.metrics, sc.rubric);
+  in.centerline = &g;
+
+  // The designed motion gives known outcomes.
+  EXPECT_EQ(in.metrics.target_reached, 1.0);
+  EXPECT_GT(in.metrics.time_to_target, 46.0);
+  EXPECT_LT(in.metrics.time_to_target, 56.0);
+  EXPECT_NEAR(in.metrics.contrast_volume, 6e-6, 1e-9);  // 2 × 1.5 s × 2 ml/s
+  EXPECT_GT(in.metrics.max_contact_force, 0.8);
+  EXPECT_GT(in.metrics.dangerous_time, 0.5);
+
+  const std::string html = report_html(in);
+  const std::string json = report_json(in);
+  const Json j = parse_json(json);
+  EXPECT_TRUE(same_bits(j["score"]["overall"].number(), in.score.overall));
+  EXPECT_EQ(j["score"]["items"].arr.size(), sc.rubric.items.size());
+  EXPECT_EQ(j["scenario"]["title"].str, sc.title);
+  EXPECT_NE(html.find(html_escape(sc.title)), std::string::npos);
+  EXPECT_LT(html.size(), 300u * 1024u);
+  std::printf("example: HTML %zu bytes, JSON %zu bytes, overall %.1f, %s\n", html.size(), json.size(),
+              in.score.overall, in.score.passed ? "pass" : "fail");
+  if (const char* out = std::getenv("ENDO_REPORT_EXAMPLE_DIR")) write_report(in, out);
 }
 
 }  // namespace
