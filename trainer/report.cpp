@@ -877,7 +877,7 @@ std::string view_svg(const ReportInput& in, const View& view, const ViewFrame& f
       d += "M" + format("%.1f", qa[0] / 2.0) + " " + format("%.1f", qa[1] / 2.0) + "L" + format("%.1f", qb[0] / 2.0) +
            " " + format("%.1f", qb[1] / 2.0);
     }
-    out += "<path class=\"lumen-outline\" fill=\"none\" stroke=\"#b0b0b0\" stroke-width=\"0.5\" d=\"" + d + "\"/>\n";
+    out += "<path class=\"lumen-outline\" fill=\"none\" stroke=\"#9a9a9a\" stroke-width=\"0.6\" d=\"" + d + "\"/>\n";
   }
 
   // Tip path: points ≥ 0.75 px apart, each segment coloured by the worst grade

@@ -22,7 +22,9 @@
 #include <vector>
 
 #include "engine/anatomy/grading.h"
+#include "engine/anatomy/marching_cubes.h"
 #include "engine/anatomy/phantom.h"
+#include "engine/anatomy/surface_ops.h"
 #include "engine/error.h"
 #include "engine/file_util.h"
 #include "engine/render/frame.h"
@@ -845,6 +847,28 @@ TEST(Report, LumenSilhouetteOfACylinderIsItsOutline) {
   }
 }
 
+TEST(Report, EmptySessionAndEmptyRubric) {
+  ReportInput in;  // no scenario, no samples, no events, default metrics
+  in.score.overall = in.score.efficiency = in.score.safety = std::numeric_limits<double>::quiet_NaN();
+  const Json j = parse_json(report_json(in));
+  EXPECT_EQ(j["scenario"].type, Json::Null);
+  EXPECT_EQ(j["session"]["sample_count"].number(), 0.0);
+  EXPECT_EQ(j["session"]["first_sample_time_s"].type, Json::Null);
+  EXPECT_EQ(j["session"]["duration_s"].number(), 0.0);
+  EXPECT_EQ(j["score"]["overall"].type, Json::Null);
+  EXPECT_TRUE(j["score"]["items"].arr.empty());
+  EXPECT_TRUE(j["time_series"]["time_s"].arr.empty());
+  EXPECT_TRUE(j["events"].arr.empty());
+  const std::string html = report_html(in);
+  EXPECT_EQ(attr(element_by_id(html, "overall"), "data-value"), "null");
+  EXPECT_NE(html.find("id=\"overall\" data-value=\"null\">\xE2\x80\x94<"), std::string::npos);  // an em dash
+  EXPECT_NE(html.find("The scenario has no scoring rubric."), std::string::npos);
+  EXPECT_NE(html.find("No samples recorded."), std::string::npos);
+  EXPECT_NE(html.find("No geometry or tip positions to draw."), std::string::npos);
+  EXPECT_NE(html.find("<p>No events.</p>"), std::string::npos);
+  EXPECT_EQ(html.find("id=\"verdict\">FAIL<") != std::string::npos, true);
+}
+
 // ---------------------------------------------------------------------------
 // Files
 
@@ -1113,6 +1137,17 @@ TEST(Report, PlausibleRenalSessionReport) {
   in.events = detect_events(samples, mp);
   in.score = score_session(in.metrics, sc.rubric);
   in.centerline = &g;
+  // The lumen: marching cubes of the phantom's truth mask on a 1.5 mm grid,
+  // Taubin-smoothed (the bake's first stages, coarse).
+  anatomy::PhantomParams lp = sc.anatomy.phantom;
+  lp.spacing = Eigen::Vector3d::Constant(1.5e-3);
+  lp.supersampling = 1;
+  lp.noise_sigma_hu = 0.0;
+  lp.threads = 1;
+  lp = anatomy::cropped_phantom_params(lp, 4e-3);
+  anatomy::TriangleMesh lumen = anatomy::marching_cubes(anatomy::make_phantom(lp).truth_mask);
+  anatomy::taubin_smooth(lumen, 10);
+  in.lumen = &lumen;
 
   // The designed motion gives known outcomes.
   EXPECT_EQ(in.metrics.target_reached, 1.0);
