@@ -951,11 +951,13 @@ std::string view_svg(const ReportInput& in, const View& view, const ViewFrame& f
 
 // The AP and lateral views at one common scale.
 std::string path_svgs(const ReportInput& in) {
-  std::vector<Eigen::Vector3d> pts;
+  // Bounds of everything drawn.
+  Eigen::Vector3d lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+  Eigen::Vector3d hi = -lo;
   const auto add = [&](const Eigen::Vector3d& p, double r) {
-    if (!p.allFinite()) return;
-    pts.push_back(p - Eigen::Vector3d::Constant(r));
-    pts.push_back(p + Eigen::Vector3d::Constant(r));
+    if (!p.allFinite() || !std::isfinite(r)) return;
+    lo = lo.cwiseMin(p - Eigen::Vector3d::Constant(r));
+    hi = hi.cwiseMax(p + Eigen::Vector3d::Constant(r));
   };
   if (in.centerline != nullptr)
     for (const auto& b : in.centerline->branches)
@@ -976,12 +978,7 @@ std::string path_svgs(const ReportInput& in) {
   if (entry) add(*entry, 0.0);
   if (in.scenario != nullptr)
     for (const ScenarioTarget& t : in.scenario->targets) add(t.point, t.success_radius);
-  if (pts.empty()) return "<p>No geometry or tip positions to draw.</p>\n";
-  Eigen::Vector3d lo = pts.front(), hi = pts.front();
-  for (const auto& p : pts) {
-    lo = lo.cwiseMin(p);
-    hi = hi.cwiseMax(p);
-  }
+  if (!lo.allFinite()) return "<p>No geometry or tip positions to draw.</p>\n";
   const Eigen::Vector3d margin = Eigen::Vector3d::Constant(std::max(2e-3, 0.04 * (hi - lo).maxCoeff()));
   lo -= margin;
   hi += margin;
