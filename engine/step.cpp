@@ -118,6 +118,7 @@ Output step(const Model& m, State& s, const Input& in) noexcept {
   const int held = guidewire::sheath_held_nodes(m.rod, guidewire::clamp_insertion(m.rod, in.insertion_m));
   s.contacts.clear();
   int contacts = 0;
+  const double max_penetration = kMaxPenetrationFraction * m.boxes.scale;
   for (size_t k = 0; k < s.proxies.size(); ++k) {
     if (static_cast<int>(k) < held) {  // in the sheath: prescribed, not tracked
       s.tracked[k] = 0;
@@ -142,6 +143,11 @@ Output step(const Model& m, State& s, const Input& in) noexcept {
         continue;
       }
       if (st == contact::ProxyStatus::Relocalised) ++s.faults.relocalisations;
+    }
+    if (p.kind != contact::ElementKind::Free && p.penetration > max_penetration) {
+      ++s.faults.proxy_faults;  // HIP far outside the anatomy (step.h)
+      drop_contact(s, k);
+      continue;
     }
     contacts += wall_stage(m, s, k) ? 1 : 0;
   }

@@ -36,6 +36,17 @@
 // torque on edge e (tangent t_e); τ > 0 resists a positive rotation. This is
 // the quasi-static sheath reaction (the wire's inertia and damping excluded).
 //
+// A tracked node whose HIP lies farther behind the wall (its SSP) than
+// kMaxPenetrationFraction × the lumen's bounding diagonal is a proxy fault:
+// the HIP is far outside the anatomy (a teleported node, a diverging rod),
+// there is no surface point its proxy can meaningfully be relocalised to, and
+// coupling it to the nearest one would put k_c × an arbitrary distance on the
+// wire. Its contact is dropped (zero force from that node), the fault counted
+// in State::faults.proxy_faults every step it lasts, and the contact resumes
+// when the HIP comes back. (Real contacts stay far below: the tip of a wire
+// buckled 4 mm against a capped vessel with the default soft wall reaches
+// ~9 mm, 3 % of the small test phantom's 0.28 m diagonal.)
+//
 // step allocates nothing, throws nothing, does no I/O and reads no clock; the
 // same Model, State and Input give bit-identical results. Non-finite input or
 // state: the fault is counted, the contact set cleared and zero force output.
@@ -48,6 +59,8 @@
 #include "engine/state.h"
 
 namespace endo {
+
+inline constexpr double kMaxPenetrationFraction = 0.1;   // of SpaceBoxes::scale (see above)
 
 struct Output {
   double axial_force_N = 0.0;

@@ -84,6 +84,7 @@ DeviceForce ForceSafety::filter(const DeviceForce& commanded, const SafetyInput&
   if (stale_reads_ > stale_limit_reads_) active |= kFaultStaleInput;
   if (!(input.period_error_s <= max_period_error_s_)) active |= kFaultLoopStall;  // NaN counts as a stall
   if (input.device_faults & (kDeviceTimeout | kDeviceNotOpen)) active |= kFaultDevice;
+  if (input.physics_fault) active |= kFaultPhysics;
   if (!finite(commanded)) status_.latched |= kFaultNonFinite;
   active |= status_.latched;
   for (int k = 0; k < kSafetyFaultKinds; ++k) {

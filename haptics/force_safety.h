@@ -12,8 +12,10 @@
 //      reset();
 //   5. watchdog: zero force while the device is stale (no fresh sample for
 //      more than stale_input_s), faulted (timeout, not open), or the loop is
-//      late (period error above max_period_error_s). These faults clear by
-//      themselves; the force then comes back through the ramp-in.
+//      late (period error above max_period_error_s), or the physics reports
+//      it zeroed its output this step (non-finite input or state). These
+//      faults clear by themselves; the force then comes back through the
+//      ramp-in.
 //
 // A fault takes the output to exactly zero at once (releasing the hand is
 // always safe); every other change obeys the clamp and the slew limit, so the
@@ -43,14 +45,16 @@ enum SafetyFault : std::uint32_t {
   kFaultStaleInput = 1u << 1,  // no fresh device sample for > stale_input_s
   kFaultLoopStall = 1u << 2,   // period error > max_period_error_s
   kFaultDevice = 1u << 3,      // the device reports timeout / not open
+  kFaultPhysics = 1u << 4,     // the physics zeroed its output this step (pipeline.h kStepperZeroed)
 };
-inline constexpr int kSafetyFaultKinds = 4;
+inline constexpr int kSafetyFaultKinds = 5;
 
 // What the watchdog needs from this step.
 struct SafetyInput {
   bool fresh_sample = true;
   double period_error_s = 0.0;
   std::uint32_t device_faults = 0;  // DeviceStatus::faults
+  bool physics_fault = false;       // the physics zeroed its output this step
 };
 
 struct SafetyStatus {

@@ -26,8 +26,21 @@ struct HapticInput {
   std::uint32_t device_faults = 0;
 };
 
+// What went wrong in the physics this step (HapticOutput::faults, bit flags).
+enum StepperFault : std::uint32_t {
+  // The physics zeroed its whole output (non-finite input or state): force
+  // safety takes the device to zero at once (kFaultPhysics) and ramps back in.
+  kStepperZeroed = 1u << 0,
+  // One or more nodes' proxies could not be placed: their contacts were
+  // dropped (zero force from those nodes); the rest of the feedback stands.
+  kStepperProxyFault = 1u << 1,
+  // A wall response did not converge (its best iterate was used).
+  kStepperUnconverged = 1u << 2,
+};
+
 struct HapticOutput {
   DeviceForce force;            // the feedback the physics asks for (before safety)
+  std::uint32_t faults = 0;     // StepperFault flags of this step
 };
 
 class Stepper {
@@ -45,6 +58,7 @@ struct HapticSample {
   DeviceForce rendered;         // after force safety, sent to the device
   std::uint32_t safety_faults = 0;
   std::uint32_t device_faults = 0;
+  std::uint32_t stepper_faults = 0;  // StepperFault flags from the stepper
   std::int64_t period_error_ns = 0;
   bool fresh = false;
   bool overrun = false;
@@ -82,6 +96,7 @@ class HapticPipeline final : public Tickable {
     si.fresh_sample = in.fresh;
     si.period_error_s = static_cast<double>(info.period_error_ns) * 1e-9;
     si.device_faults = in.device_faults;
+    si.physics_fault = (out.faults & kStepperZeroed) != 0;
     const DeviceForce rendered = safety_.filter(out.force, si);
     device_.write(rendered);
 
@@ -93,6 +108,7 @@ class HapticPipeline final : public Tickable {
     s.rendered = rendered;
     s.safety_faults = safety_.status().active;
     s.device_faults = in.device_faults;
+    s.stepper_faults = out.faults;
     s.period_error_ns = info.period_error_ns;
     s.fresh = in.fresh;
     s.overrun = info.overrun;
