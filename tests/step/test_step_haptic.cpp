@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <numbers>
 #include <vector>
 
 #include "engine/contact/stability.h"
@@ -125,7 +126,7 @@ TEST(StepHaptic, ClosedInsertionLoopsAgainstTheWallDoNotGainEnergy) {
   double peak = 0.0;
   for (int c = 0; c < cycles; ++c) {
     for (int i = 1; i <= per_cycle; ++i) {
-      const double qn = q0 + 0.5 * A * (1.0 - std::cos(2.0 * M_PI * i / per_cycle));
+      const double qn = q0 + 0.5 * A * (1.0 - std::cos(2.0 * std::numbers::pi * i / per_cycle));
       energy[c] += F * (qn - q);
       dq2[c] += (qn - q) * (qn - q);
       q = qn;
