@@ -1,10 +1,14 @@
 // Geometry primitives and the HIP/SSP proxy (VERIFICATION.md E).
 #include <cmath>
 #include <cstring>
+#include <filesystem>
+#include <string>
 #include <random>
 
 #include <gtest/gtest.h>
 
+#include "engine/anatomy/mesh_import.h"
+#include "engine/anatomy/mesh_repair.h"
 #include "engine/contact/geometry.h"
 #include "engine/contact/proxy.h"
 #include "tests/contact/contact_fixtures.h"
@@ -299,6 +303,171 @@ TEST(Proxy, NeverLeavesTheLumenAroundAnObstacle) {
   EXPECT_EQ(r.violations, 0) << "worst " << r.worst;
   EXPECT_EQ(r.faults, 0);
   EXPECT_GT(r.contacts, 10000);
+}
+
+// The invariant on a surface this project did not make: ../shared/anatomy/
+// carotids.stl (SOFA BeamAdapter's carotid bifurcation, mm, three open cut
+// ends, three self-intersecting facet pairs at the bifurcation: repaired with
+// allow_self_intersections, as in test_mesh_repair).
+//
+// Open outlets. The lumen of an open surface is not closed: a HIP that walks
+// out of a cut end passes no facet, so its SSP follows it out — that is
+// leaving the model through an outlet, not leaving the lumen through the wall.
+// The oracle therefore closes each outlet with a virtual fan cap to its
+// centroid (oriented out of the lumen, like the repair's volume test) and
+// judges every SSP against the capped surface (exact nearest point, sign by
+// the angle-weighted pseudonormal: the capped surface is closed and
+// consistently oriented). An SSP outside the capped lumen is
+//   - an exit through an outlet when the segment from its previous SSP
+//     (inside) to it crosses a cap: counted, and the walk restarts inside
+//     (outside the open surface, "inside" has no meaning, and the exterior is
+//     connected to the wall's far side);
+//   - otherwise a violation (it went through the wall).
+// 10⁶ moves: a Gaussian walk (σ = 0.2 mm, vessel radii 3–5 mm) with 1 %
+// uniform jumps in the bounding box grown by 10 %.
+//
+// DISABLED: it fails, and the defect is in engine/contact/proxy.cpp, not
+// here. Measured 2026-12-12 (seed 45): 14 episodes in 10⁶ moves (4,760 moves
+// outside, worst 37 mm), 132 legitimate outlet exits, no Fault. Every episode
+// begins with a contact SSP (on a facet, edge or vertex away from the cut
+// ends and the self-intersections) released towards a HIP far outside (after
+// a jump, or a walk step while the HIP is still far out): the segment from
+// the SSP to the HIP enters the wall at t ≈ 0 — through the SSP's own or an
+// adjacent facet, on the saddle-shaped (partly concave) wall of the
+// bifurcation — and first_entering_crossing, started release_offset
+// (1e-10 × diagonal) along the element's pseudonormal, does not see it, so
+// the SSP goes Free at the HIP, behind the wall. (Two episodes show no
+// crossing at all with a brute-force segment test either: the segment passes
+// through an edge of the wall, where a non-watertight triangle test misses
+// both facets.) Re-enable when the release path is fixed.
+namespace {
+
+bool segment_crosses_triangle(const Vec3& s0, const Vec3& s1, const Vec3& a, const Vec3& b, const Vec3& c) {
+  // Möller–Trumbore with the segment parameter in [0, 1] and a small tolerance
+  // on the barycentrics (an SSP released from the rim starts on a cap edge).
+  const Vec3 d = s1 - s0, e1 = b - a, e2 = c - a, p = d.cross(e2);
+  const double det = e1.dot(p);
+  if (std::abs(det) < 1e-30) return false;
+  const Vec3 t = s0 - a;
+  const double u = t.dot(p) / det, tol = 1e-9;
+  if (u < -tol || u > 1.0 + tol) return false;
+  const Vec3 q = t.cross(e1);
+  const double v = d.dot(q) / det;
+  if (v < -tol || u + v > 1.0 + tol) return false;
+  const double w = e2.dot(q) / det;
+  return w >= -tol && w <= 1.0 + tol;
+}
+
+}  // namespace
+
+TEST(Proxy, DISABLED_NeverLeavesTheLumenCarotidsWithOpenOutlets) {
+  const std::string path = std::string(ENDO_SHARED_DIR) + "/anatomy/carotids.stl";
+  if (!std::filesystem::exists(path)) GTEST_SKIP() << "carotids.stl not found at " << path;
+  anatomy::RepairOptions ro;
+  ro.allow_self_intersections = true;
+  const anatomy::RepairedSurface rep = anatomy::repair_surface(anatomy::import_surface(path, 1e-3), ro, "carotids.stl");
+  ASSERT_EQ(rep.report.outlets.size(), 3u);
+  const Lumen l = make_lumen(rep.mesh);
+
+  // The oracle: the surface with its outlets capped.
+  anatomy::TriangleMesh capped = rep.mesh;
+  const int wall_facets = static_cast<int>(capped.facets.size());
+  for (const anatomy::Outlet& o : rep.report.outlets) {
+    const int c = static_cast<int>(capped.vertices.size());
+    capped.vertices.push_back(o.centroid);
+    const size_t n = o.vertices.size();
+    for (size_t i = 0; i < n; ++i) {
+      anatomy::Facet f{c, o.vertices[i], o.vertices[(i + 1) % n]};
+      const Vec3 nf = (capped.vertices[f[1]] - capped.vertices[f[0]]).cross(capped.vertices[f[2]] - capped.vertices[f[0]]);
+      if (nf.dot(o.normal) < 0.0) std::swap(f[1], f[2]);  // out of the lumen
+      capped.facets.push_back(f);
+    }
+  }
+  const Lumen oracle = make_lumen(capped);
+  const auto& ot = oracle.topology;
+  const auto& ov = oracle.mesh.vertices;
+  auto signed_distance = [&](const Vec3& p) {  // > 0 inside the capped lumen
+    const NearestFacet nf = nearest_facet(oracle.boxes, ot, ov, p);
+    EXPECT_TRUE(nf.ok);
+    using R = TriangleRegion;
+    Vec3 n;
+    if (nf.region == R::Interior) {
+      n = facet_unit_normal(ot, ov, nf.facet);
+    } else if (nf.region == R::Edge0 || nf.region == R::Edge1 || nf.region == R::Edge2) {
+      n = edge_pseudonormal(ot, ov, ot.facet_edges[nf.facet][static_cast<int>(nf.region) - static_cast<int>(R::Edge0)]);
+    } else {
+      n = vertex_pseudonormal(ot, ov, ot.facet_vertices[nf.facet][static_cast<int>(nf.region) - static_cast<int>(R::Vertex0)]);
+    }
+    return (p - nf.point).dot(n) > 0.0 ? -nf.distance : nf.distance;
+  };
+  auto crosses_a_cap = [&](const Vec3& a, const Vec3& b) {
+    for (size_t f = static_cast<size_t>(wall_facets); f < capped.facets.size(); ++f) {
+      const anatomy::Facet& t = capped.facets[f];
+      if (segment_crosses_triangle(a, b, capped.vertices[t[0]], capped.vertices[t[1]], capped.vertices[t[2]])) return true;
+    }
+    return false;
+  };
+
+  // Start 5 mm inside the common carotid's cut end (the largest outlet).
+  const anatomy::Outlet* cca = &rep.report.outlets[0];
+  for (const anatomy::Outlet& o : rep.report.outlets) if (o.radius > cca->radius) cca = &o;
+  const Vec3 start = cca->centroid - 5e-3 * cca->normal;
+  ASSERT_GT(signed_distance(start), 1e-3);
+  Vec3 lo = rep.mesh.vertices[0], hi = lo;
+  for (const Vec3& v : rep.mesh.vertices) {
+    lo = lo.cwiseMin(v);
+    hi = hi.cwiseMax(v);
+  }
+  const Vec3 pad = 0.1 * (hi - lo);
+  lo -= pad;
+  hi += pad;
+
+  const double tol = 1e-9;  // m
+  std::mt19937_64 rng(45);
+  std::normal_distribution<double> g(0.0, 0.2e-3);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  Proxy p = make_free_proxy(start);
+  Vec3 h = start, prev_ssp = start;
+  Proxy prev = p;
+  long contacts = 0, exits = 0, violations = 0, faults = 0, relocalised = 0;
+  double worst = 0.0;
+  const long count = 1000000;
+  for (long i = 0; i < count; ++i) {
+    const bool jump = u(rng) < 0.01;
+    if (jump) {
+      h = lo + Vec3(u(rng), u(rng), u(rng)).cwiseProduct(hi - lo);
+    } else {
+      h = (h + Vec3(g(rng), g(rng), g(rng))).cwiseMax(lo).cwiseMin(hi);
+    }
+    const ProxyStatus s = move(l, p, h);
+    contacts += s == ProxyStatus::Contact;
+    faults += s == ProxyStatus::Fault;
+    relocalised += s == ProxyStatus::Relocalised;
+    const double d = signed_distance(p.ssp);
+    if (d < -tol) {
+      if (crosses_a_cap(prev_ssp, p.ssp)) {
+        ++exits;  // out through a cut end: restart inside
+        p = make_free_proxy(start);
+        h = start;
+      } else {
+        if (signed_distance(prev_ssp) >= -tol) {  // a new episode: say where it began
+          std::printf("carotids: move %ld (%s): SSP left the lumen %.3g mm, released from kind %d element %d, "
+                      "moved %.3g mm\n", i, jump ? "jump" : "walk", -d * 1e3, static_cast<int>(prev.kind), prev.element,
+                      (p.ssp - prev_ssp).norm() * 1e3);
+        }
+        ++violations;
+        worst = std::min(worst, d);
+      }
+    }
+    prev_ssp = p.ssp;
+    prev = p;
+  }
+  EXPECT_EQ(violations, 0) << "worst " << worst << " m";
+  EXPECT_EQ(faults, 0);
+  EXPECT_GT(contacts, 100000);
+  EXPECT_GT(exits, 0);  // the outlets were exercised
+  std::printf("carotids: %ld moves, %ld in contact, %ld relocalised, %ld exits through an outlet\n", count, contacts,
+              relocalised, exits);
 }
 
 // Sliding facet → edge → facet: for a god-object on a locally convex lumen the
