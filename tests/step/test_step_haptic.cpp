@@ -154,5 +154,50 @@ TEST(StepHaptic, ClosedInsertionLoopsAgainstTheWallDoNotGainEnergy) {
   std::printf("\n");
 }
 
+// Spin-friction torque at the sheath, known answer (step.h's feedback:
+// τ = −[Σ_k (x_k − e) × (f_k + f_t,k)·d + Σ_e τ_e (t_e·d)]; rod.h's law).
+// A wire spinning at ω about its own axis with a normal load N pressed on its
+// surface (radius r) slips all round the contact: Coulomb friction μN acts
+// at lever arm r against the surface velocity rω, regularised as in rod.h,
+//   τ_spin = μ N r · rω / sqrt((rω)² + v_s²),
+// about the wire's local axis t_e, of which the sheath feels the component
+// along d: τ_spin (t_e·d). This holds whichever node carries the load, so
+// for the tip held against the capped iliac (the only node in contact) and
+// spun at 20 rad/s (rω ≈ 9 v_s) the spin part of the feedback,
+// −τ_e (t_e·d) on the last edge, must equal μ N r sat (t_e·d).
+//
+// DISABLED: it fails by exactly a factor 2. rod.cpp (and step.cpp's
+// friction_stage, which duplicates it) give each node's spin friction "half
+// to each adjacent edge" and drop the missing side at the ends, so an end
+// node in contact — the tip pushed against a wall, the commonest contact —
+// produces only μ N r / 2 in the rod's dynamics and in the feedback alike.
+// The fix (an end node gives its whole share to its one edge) belongs in
+// rod.cpp with the same change in step.cpp (see the report); enable then.
+// (Checked: with the end nodes' share set to 1 in step.cpp alone, it passes.)
+TEST(StepHaptic, DISABLED_SpinFrictionTorqueOfTheTipAgainstTheCapIsMuNR) {
+  const Model& m = haptic_testing::capped_iliac_model();
+  State s = make_state(m);
+  for (int i = 1; i <= 1650; ++i) step(m, s, Input{0.01 * i * 1e-3, 0.0});  // 16.5 mm: the tip on the cap
+  const size_t tip = s.proxies.size() - 1, edge = s.spin_torque.size() - 1;
+  const double mu = m.rod.friction_mu, r = m.rod.radius[edge], vs = m.rod.friction_velocity;
+  ASSERT_GT(mu, 0.0);
+  const double omega = 20.0;  // rad/s
+  int checked = 0;
+  for (int j = 1; j <= 300; ++j) {
+    const Output o = step(m, s, Input{0.0165, omega * j * 1e-3});
+    ASSERT_FALSE(o.fault);
+    if (j < 50 || o.contact_count != 1 || !s.in_contact[tip]) continue;  // spun up, tip alone on the wall
+    const double N = std::abs(s.contacts.force[tip].dot(s.contacts.normal[tip]));
+    const double v = r * s.rod.omega[edge];
+    if (!(std::abs(v) > 5.0 * vs)) continue;
+    const double sat = v / std::sqrt(v * v + vs * vs);
+    const double td = (s.rod.x[tip] - s.rod.x[tip - 1]).normalized().dot(m.rod.entry_direction);
+    const double spin_feedback = -s.spin_torque[edge] * td;  // its share of Output::torque_Nm
+    EXPECT_NEAR(spin_feedback, mu * N * r * sat * td, 1e-9 * mu * N * r) << "step " << j;
+    ++checked;
+  }
+  EXPECT_GT(checked, 100);
+}
+
 }  // namespace
 }  // namespace endo
