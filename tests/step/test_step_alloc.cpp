@@ -4,10 +4,14 @@
 
 #include <atomic>
 #include <cstdlib>
+#include <memory>
 #include <new>
 #include <vector>
 
+#include "haptics/pipeline.h"
+#include "haptics/scripted_device.h"
 #include "tests/step/step_fixtures.h"
+#include "trainer/haptic_stepper.h"
 
 #include "tests/allocation_counter.h"
 
@@ -37,6 +41,42 @@ TEST(StepAlloc, ThousandStepsWithWallContactAllocateNothing) {
   std::vector<int> v(n, 1);
   EXPECT_GT(heap_allocations(), c0);
   EXPECT_EQ(v[n - 1], 1);
+}
+
+// The whole haptic tick around the step (haptics/pipeline.h with the
+// trainer's HapticStepper, a scripted device, force safety, snapshot and
+// sample ring) allocates nothing either.
+TEST(StepAlloc, HapticPipelineTicksAroundTheStepAllocateNothing) {
+  namespace eh = endo::haptics;
+  const Model& m = step_testing::renal_model();
+  eh::ScriptedDevice dev(eh::parse_script("0 0 0\n3 60 90\n", eh::DeviceKind::Coaxial2Dof, "alloc.script"), 1e-3);
+  dev.open();
+  trainer::HapticStepper stepper(m);
+  eh::ForceSafety safety(dev.spec(), eh::ForceLimits{}, 1e-3);
+  eh::TripleBuffer<eh::HapticSample> snapshots;
+  auto ring = std::make_unique<eh::SampleRing>();
+  eh::CommandMailbox commands;
+  commands.try_push({eh::CommandKind::EngageForces});
+  eh::HapticPipeline pipeline(dev, stepper, safety, snapshots, *ring, commands);
+  eh::TickInfo info;
+  info.period_ns = 1'000'000;
+  auto tick = [&](std::uint64_t n) {
+    info.step = n;
+    pipeline.tick(info);
+    eh::HapticSample x;
+    while (ring->try_pop(x)) {
+    }
+  };
+  std::uint64_t n = 0;
+  for (; n < 2300; ++n) tick(n);  // warm-up: 46 mm, the wire on the iliac wall
+  const long before = heap_allocations();
+  long contacts = 0;
+  for (int j = 0; j < 700; ++j, ++n) {
+    tick(n);
+    contacts += stepper.last().contact_count;
+  }
+  EXPECT_EQ(heap_allocations() - before, 0);
+  EXPECT_GT(contacts, 0);  // the counted ticks include wall contact
 }
 
 }  // namespace
