@@ -7,6 +7,7 @@
 //   scripted_device.h timed key poses from a text file
 //   replay_device.h   a recorded input stream, sample-exact
 //   udp_device.h      UDP network device + bridge endpoint (docs/udp-device-protocol.md)
+//   udp_bridge.h      ScriptBridge: a scripted-device file played over UDP (endo_udp_bridge)
 //   force_safety.h    clamp, ramp-in, slew limit, NaN guard, watchdog
 //   exchange.h        TripleBuffer, SpscRing, Mailbox
 //   pipeline.h        HapticPipeline: device -> Stepper -> safety -> device, snapshots
@@ -20,4 +21,5 @@
 #include "haptics/pipeline.h"
 #include "haptics/replay_device.h"
 #include "haptics/scripted_device.h"
+#include "haptics/udp_bridge.h"
 #include "haptics/udp_device.h"
