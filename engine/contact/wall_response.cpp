@@ -1,11 +1,13 @@
 #include "engine/contact/wall_response.h"
 
+#include <algorithm>
 #include <cmath>
+#include <stdexcept>
 #include <string>
 
-#include <Eigen/SparseCholesky>
 
 #include "engine/anatomy/springs.h"
+#include "engine/contact/selected_inverse.h"
 #include "engine/error.h"
 
 namespace endo::contact {
@@ -39,31 +41,44 @@ CondensedWall condense_wall(const anatomy::WallMesh& wall, const anatomy::Topolo
   }
   const anatomy::SpringNetwork net = anatomy::wall_network(wall);
   const Eigen::SparseMatrix<double> K = anatomy::tangent_stiffness(net, net.rest_positions);
-  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(K);
-  if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > 0.0)) {
-    throw InputError(where, "a singular or indefinite linearised wall network",
-                     "a positive definite network (tethers on, no free parts)");
-  }
+  // Every block needed couples a node with itself or with a spring neighbour
+  // (a lumen edge is a tet edge), so it lies on K's pattern: the selected
+  // inverse gives them exactly, without a solve per vertex.
+  SelectedInverseOptions options;
+  const Eigen::SparseMatrix<double> Z = [&] {
+    try {
+      return selected_inverse(K, options, nullptr, where);
+    } catch (const InputError& e) {
+      throw InputError(where, "a singular or indefinite linearised wall network (" + e.found() + ")",
+                       "a positive definite network (tethers on, no free parts)");
+    }
+  }();
   CondensedWall out;
   out.lumen_vertex_count = nv;
   out.vertex_compliance.assign(sz(nv), Mat3::Zero());
   out.edge_compliance.assign(sz(lumen.edge_count()), Mat3::Zero());
   out.thickness = wall.thickness;
-  Eigen::VectorXd rhs = Eigen::VectorXd::Zero(K.rows());
-  Eigen::VectorXd u(K.rows());
-  for (int j = 0; j < nv; ++j) {
+  // 3×3 block (row node r, column node c) of Z; Z's columns are sorted.
+  auto z_block = [&Z](int r, int c) {
+    Mat3 b;
     for (int a = 0; a < 3; ++a) {
-      rhs.setZero();
-      rhs[3 * j + a] = 1.0;
-      u = ldlt.solve(rhs);
-      out.vertex_compliance[sz(j)].col(a) = u.segment<3>(3 * j);
-      const auto spokes = lumen.edges_of_vertex(j);
-      const auto others = lumen.neighbors_of_vertex(j);
-      for (size_t s = 0; s < spokes.size(); ++s) {
-        const int i = others[s];
-        if (i < j) out.edge_compliance[sz(spokes[s])].col(a) = u.segment<3>(3 * i);
+      const int col = 3 * c + a;
+      const int* begin = Z.innerIndexPtr() + Z.outerIndexPtr()[col];
+      const int* end = Z.innerIndexPtr() + Z.outerIndexPtr()[col + 1];
+      const int* at = std::lower_bound(begin, end, 3 * r);
+      if (end - at < 3 || at[0] != 3 * r || at[1] != 3 * r + 1 || at[2] != 3 * r + 2) {
+        throw std::logic_error("condense_wall: block (" + std::to_string(r) + ", " + std::to_string(c) +
+                               ") not on the stiffness pattern");
       }
+      const double* v = Z.valuePtr() + (at - Z.innerIndexPtr());
+      b.col(a) = Vec3(v[0], v[1], v[2]);
     }
+    return b;
+  };
+  for (int j = 0; j < nv; ++j) out.vertex_compliance[sz(j)] = z_block(j, j);
+  for (int e = 0; e < lumen.edge_count(); ++e) {
+    const auto& ab = lumen.edge_vertices[sz(e)];
+    out.edge_compliance[sz(e)] = z_block(ab[0], ab[1]);  // displacement of a per unit force at b
   }
   // Scalar compliances along the vertex normals.
   const std::vector<anatomy::Vec3> lumen_nodes(wall.nodes.begin(), wall.nodes.begin() + nv);
