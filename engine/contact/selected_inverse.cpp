@@ -7,6 +7,7 @@
 #include <vector>
 
 #include <cholmod.h>
+#include <Eigen/Cholesky>
 #include <Eigen/Core>
 
 #include "engine/error.h"
@@ -79,55 +80,91 @@ Eigen::SparseMatrix<double> selected_inverse(const Eigen::SparseMatrix<double>& 
     }
   }
 
-  // CHOLMOD reads the lower triangle (stype = −1) of a view on Z's arrays
-  // (analyse and factorise do not modify their input).
+  // Symbolic analysis (fill-reducing ordering, supernodal pattern) by CHOLMOD
+  // on the lower triangle (stype = −1) of a view on Z's arrays.
   Cholmod ch;
-  ch.cc.print = 0;                         // errors come back as exceptions
-  ch.cc.supernodal = CHOLMOD_SUPERNODAL;   // always supernodal: the block recurrence below needs it
-  ch.cc.final_asis = 1;                    // keep the factor supernodal LLᵀ
-  cholmod_sparse a{};
-  a.nrow = sz(n);
-  a.ncol = sz(n);
-  a.nzmax = sz(Ap[n]);
-  a.p = const_cast<int*>(Ap);
-  a.i = const_cast<int*>(Ai);
-  a.x = Ax;
-  a.stype = -1;
-  a.itype = CHOLMOD_INT;
-  a.xtype = CHOLMOD_REAL;
-  a.dtype = CHOLMOD_DOUBLE;
-  a.sorted = 0;  // not relied on
-  a.packed = 1;
-  ch.L = cholmod_analyze(&a, &ch.cc);
+  ch.cc.print = 0;                        // errors come back as exceptions
+  ch.cc.supernodal = CHOLMOD_SUPERNODAL;  // the block recurrence below needs supernodes
+  auto view = [](const Eigen::SparseMatrix<double>& M) {
+    cholmod_sparse v{};
+    v.nrow = static_cast<size_t>(M.rows());
+    v.ncol = static_cast<size_t>(M.cols());
+    v.nzmax = static_cast<size_t>(M.nonZeros());
+    v.p = const_cast<int*>(M.outerIndexPtr());
+    v.i = const_cast<int*>(M.innerIndexPtr());
+    v.x = const_cast<double*>(M.valuePtr());
+    v.stype = -1;
+    v.itype = CHOLMOD_INT;
+    v.xtype = CHOLMOD_REAL;
+    v.dtype = CHOLMOD_DOUBLE;
+    v.sorted = 0;  // not relied on
+    v.packed = 1;
+    return v;
+  };
+  cholmod_sparse a = view(Z);
+  const int b = options.block_size;
+  if (b > 1 && n % b == 0) {
+    // Order the graph of the b×b blocks (AMD and METIS, CHOLMOD keeps the
+    // better), then analyse A with that ordering expanded to its entries.
+    const int nb = n / b;
+    std::vector<Eigen::Triplet<double>> t;
+    t.reserve(sz(Ap[n]) / sz(b * b) + sz(nb));
+    for (int j = 0; j < n; j += b)
+      for (int p = Ap[j]; p < Ap[j + 1]; ++p)
+        if (Ai[p] >= j) t.emplace_back(Ai[p] / b, j / b, 1.0);
+    for (int k = 0; k < nb; ++k) t.emplace_back(k, k, 1.0);
+    Eigen::SparseMatrix<double> G(nb, nb);
+    G.setFromTriplets(t.begin(), t.end());
+    cholmod_sparse g = view(G);
+    cholmod_common gc{};
+    cholmod_start(&gc);
+    gc.print = 0;
+    gc.supernodal = CHOLMOD_SIMPLICIAL;
+    gc.nmethods = 2;
+    gc.method[0].ordering = CHOLMOD_AMD;
+    gc.method[1].ordering = CHOLMOD_METIS;
+    cholmod_factor* Lg = cholmod_analyze(&g, &gc);
+    std::vector<int> order;
+    int chosen = -1;
+    if (Lg) {
+      order.resize(sz(n));
+      const int* pg = static_cast<const int*>(Lg->Perm);
+      for (int k = 0; k < nb; ++k)
+        for (int d = 0; d < b; ++d) order[sz(b * k + d)] = b * pg[k] + d;
+      chosen = Lg->ordering;
+      cholmod_free_factor(&Lg, &gc);
+    }
+    const int status = gc.status;
+    cholmod_finish(&gc);
+    if (status == CHOLMOD_OUT_OF_MEMORY) throw std::bad_alloc();
+    if (!order.empty()) {
+      ch.cc.nmethods = 1;
+      ch.cc.method[0].ordering = CHOLMOD_GIVEN;
+      ch.cc.postorder = 1;
+      ch.L = cholmod_analyze_p(&a, order.data(), nullptr, 0, &ch.cc);
+      if (info) info->ordering = ordering_name(chosen) + " on " + std::to_string(b) + "×" + std::to_string(b) + " blocks";
+    }
+  }
+  if (!ch.L) {
+    ch.L = cholmod_analyze(&a, &ch.cc);
+    if (ch.L && info) info->ordering = ordering_name(ch.L->ordering);
+  }
   check_status(ch.cc, "cholmod_analyze");
   if (!ch.L) throw std::runtime_error("selected_inverse: cholmod_analyze returned no factor");
-  const double lnz = ch.cc.lnz;
-  const double flops = ch.cc.fl;
-  cholmod_factorize(&a, ch.L, &ch.cc);
-  check_status(ch.cc, "cholmod_factorize");
-  cholmod_factor* L = ch.L;
+  const cholmod_factor* L = ch.L;
+  if (!L->is_super || L->itype != CHOLMOD_INT) {
+    throw std::runtime_error("selected_inverse: CHOLMOD did not return a supernodal int analysis");
+  }
   const int* perm = static_cast<const int*>(L->Perm);
-  if (ch.cc.status == CHOLMOD_NOT_POSDEF || L->minor < L->n) {
-    const int row = L->minor < L->n ? perm[L->minor] : -1;
-    throw InputError(where, "a matrix that is not positive definite (non-positive pivot at row " +
-                                std::to_string(row) + " of " + std::to_string(n) + ")",
-                     "a symmetric positive definite matrix");
-  }
-  if (!L->is_super || L->itype != CHOLMOD_INT || L->xtype != CHOLMOD_REAL) {
-    throw std::runtime_error("selected_inverse: CHOLMOD did not return a real supernodal int factor");
-  }
   const int nsuper = static_cast<int>(L->nsuper);
   const int* super = static_cast<const int*>(L->super);  // first column of each supernode, nsuper + 1
   const int* Lpi = static_cast<const int*>(L->pi);       // row-index start of each supernode
   const int* Lpx = static_cast<const int*>(L->px);       // value start of each supernode
   const int* Ls = static_cast<const int*>(L->s);         // row indices (the supernode's own columns first)
-  double* Lx = static_cast<double*>(L->x);               // nrow × ncol column-major blocks
+  std::vector<double> values(L->xsize, 0.0);             // nrow × ncol column-major blocks: L, then Z
+  double* Lx = values.data();
 
-  // Pivots against A's diagonal (numerical singularity), the supernode of
-  // every column, the largest off-diagonal block.
   std::vector<int> super_of(sz(n));
-  double min_pivot = INFINITY;
-  int min_pivot_row = -1;
   int max_rows_below = 0;
   int largest_front = 0;
   for (int J = 0; J < nsuper; ++J) {
@@ -138,49 +175,49 @@ Eigen::SparseMatrix<double> selected_inverse(const Eigen::SparseMatrix<double>& 
     for (int q = 0; q < w; ++q) {
       super_of[sz(f + q)] = J;
       if (rows[q] != f + q) throw std::runtime_error("selected_inverse: unexpected supernode row layout");
-      const double d = Lx[Lpx[J] + q + static_cast<long>(q) * nr];
-      const double a_jj = diagonal[sz(perm[f + q])];
-      const double rel = a_jj > 0.0 ? d * d / a_jj : -1.0;
-      if (rel < min_pivot) {
-        min_pivot = rel;
-        min_pivot_row = perm[f + q];
-      }
     }
     for (int q = 1; q < nr; ++q) {
       if (rows[q] <= rows[q - 1]) throw std::runtime_error("selected_inverse: unsorted supernode rows");
     }
   }
-  if (!(min_pivot > options.min_relative_pivot)) {
-    throw InputError(where, "a numerically singular matrix (pivot " + std::to_string(min_pivot) +
-                                " of its diagonal entry at row " + std::to_string(min_pivot_row) + ")",
-                     "a symmetric positive definite matrix (pivots above " +
-                         std::to_string(options.min_relative_pivot) + " of the diagonal)");
+  std::vector<int> inverse_perm(sz(n));
+  for (int k = 0; k < n; ++k) inverse_perm[sz(perm[k])] = k;
+  // Position of entry (r, c), r ≥ c, of P A Pᵀ in the supernodal blocks.
+  auto locate = [&](int r, int c) -> long {
+    const int K = super_of[sz(c)];
+    const int fK = super[K], lK = super[K + 1], nrK = Lpi[K + 1] - Lpi[K];
+    int local = r - fK;
+    if (r >= lK) {
+      const int* rowsK = Ls + Lpi[K];
+      const int* at = std::lower_bound(rowsK + (lK - fK), rowsK + nrK, r);
+      if (at == rowsK + nrK || *at != r) return -1;
+      local = static_cast<int>(at - rowsK);
+    }
+    return Lpx[K] + local + static_cast<long>(c - fK) * nrK;
+  };
+
+  // P A Pᵀ's lower triangle into the blocks.
+  for (int j = 0; j < n; ++j) {
+    for (int p = Ap[j]; p < Ap[j + 1]; ++p) {
+      if (Ai[p] < j) continue;
+      const int pi = inverse_perm[sz(Ai[p])], pj = inverse_perm[sz(j)];
+      const long at = locate(std::max(pi, pj), std::min(pi, pj));
+      if (at < 0) throw std::runtime_error("selected_inverse: an entry of A is not on the factor's pattern");
+      Lx[at] += Ax[p];
+    }
   }
 
-  // Block Takahashi recurrence (header), supernodes from the last to the
-  // first; Z overwrites L block by block.
-  std::vector<double> y_buf(sz(max_rows_below) * sz(max_rows_below));
-  std::vector<int> pos(sz(max_rows_below));  // position of R[p] in the rows of the supernode being gathered
-  Eigen::MatrixXd Dinv, U, ZRJ;
-  for (int J = nsuper - 1; J >= 0; --J) {
-    const int f = super[J], w = super[J + 1] - f, nr = Lpi[J + 1] - Lpi[J], m = nr - w;
-    MatMap blk(Lx + Lpx[J], nr, w, Eigen::OuterStride<>(nr));
-    Dinv = blk.topRows(w).triangularView<Eigen::Lower>().solve(Eigen::MatrixXd::Identity(w, w));
-    if (m == 0) {
-      blk.topRows(w).noalias() = Dinv.transpose() * Dinv;
-      continue;
-    }
-    U = blk.bottomRows(m);
-    blk.topRows(w).triangularView<Eigen::Lower>().solveInPlace<Eigen::OnTheRight>(U);  // U = L_RJ L_JJ⁻¹
-    // Gather Z_RR (lower triangle) from the ancestors' blocks, one ancestor
-    // supernode K at a time: the rows of R from K's first column on are rows of K.
-    const int* R = Ls + Lpi[J] + w;
-    MatMap Y(y_buf.data(), m, m, Eigen::OuterStride<>(m));
+  // For supernode J with rows R below its columns: runs of R by the ancestor
+  // supernode K holding them as columns, and the position of every later row
+  // of R within K's rows (the rows of R from K's first column on are rows of
+  // K: the pattern's closure). visit(q0, q1, K) sees the run [q0, q1) with
+  // pos[p] set for p ∈ [q0, m).
+  std::vector<int> pos(sz(max_rows_below));
+  auto for_each_ancestor = [&](const int* R, int m, auto&& visit) {
     for (int q0 = 0; q0 < m;) {
       const int K = super_of[sz(R[q0])];
       const int fK = super[K], lK = super[K + 1], nrK = Lpi[K + 1] - Lpi[K];
       const int* rowsK = Ls + Lpi[K];
-      const double* XK = Lx + Lpx[K];
       int q1 = q0;
       while (q1 < m && R[q1] < lK) {
         pos[sz(q1)] = R[q1] - fK;
@@ -195,47 +232,111 @@ Eigen::SparseMatrix<double> selected_inverse(const Eigen::SparseMatrix<double>& 
         }
         pos[sz(p)] = static_cast<int>(from - rowsK);
       }
-      for (int q = q0; q < q1; ++q) {
-        const double* col = XK + static_cast<long>(R[q] - fK) * nrK;
-        for (int p = q; p < m; ++p) Y(p, q) = col[pos[sz(p)]];
-      }
+      visit(q0, q1, K);
       q0 = q1;
     }
+  };
+
+  // Supernodal Cholesky, right-looking: factor J's diagonal block, solve for
+  // the rows below, subtract L_RJ L_RJᵀ from the ancestors (George & Liu 1981,
+  // "Computer solution of large sparse positive definite systems", ch. 5; the
+  // supernodal form as in CHOLMOD, Chen, Davis, Hager & Rajamanickam 2008,
+  // ACM TOMS 35(3):22). Dense kernels: Eigen.
+  std::vector<double> buf(sz(max_rows_below) * sz(max_rows_below));
+  for (int J = 0; J < nsuper; ++J) {
+    const int f = super[J], w = super[J + 1] - f, nr = Lpi[J + 1] - Lpi[J], m = nr - w;
+    MatMap blk(Lx + Lpx[J], nr, w, Eigen::OuterStride<>(nr));
+    Eigen::Ref<Eigen::MatrixXd, 0, Eigen::OuterStride<>> diag(blk.topRows(w));
+    Eigen::LLT<Eigen::Ref<Eigen::MatrixXd, 0, Eigen::OuterStride<>>> llt(diag);  // in place, lower triangle
+    if (llt.info() != Eigen::Success) {
+      throw InputError(where, "a singular or indefinite matrix (a non-positive pivot among the " + std::to_string(w) +
+                                  " eliminated at steps " + std::to_string(f) + "–" + std::to_string(f + w - 1) +
+                                  " of " + std::to_string(n) + ", the first being row " + std::to_string(perm[f]) + ")",
+                       "a symmetric positive definite matrix");
+    }
+    if (m == 0) continue;
+    auto below = blk.bottomRows(m);
+    blk.topRows(w).triangularView<Eigen::Lower>().adjoint().solveInPlace<Eigen::OnTheRight>(below);  // L_RJ
+    MatMap C(buf.data(), m, m, Eigen::OuterStride<>(m));
+    C.triangularView<Eigen::Lower>().setZero();
+    C.selfadjointView<Eigen::Lower>().rankUpdate(below);  // L_RJ L_RJᵀ (lower triangle)
+    for_each_ancestor(Ls + Lpi[J] + w, m, [&](int q0, int q1, int K) {
+      const int fK = super[K], nrK = Lpi[K + 1] - Lpi[K];
+      const int* R = Ls + Lpi[J] + w;
+      for (int q = q0; q < q1; ++q) {
+        double* col = Lx + Lpx[K] + static_cast<long>(R[q] - fK) * nrK;
+        for (int p = q; p < m; ++p) col[pos[sz(p)]] -= C(p, q);
+      }
+    });
+  }
+
+  // Pivots against A's diagonal (numerical singularity).
+  double min_pivot = INFINITY;
+  int min_pivot_row = -1;
+  for (int J = 0; J < nsuper; ++J) {
+    const int f = super[J], w = super[J + 1] - f, nr = Lpi[J + 1] - Lpi[J];
+    for (int q = 0; q < w; ++q) {
+      const double d = Lx[Lpx[J] + q + static_cast<long>(q) * nr];
+      const double a_jj = diagonal[sz(perm[f + q])];
+      const double rel = a_jj > 0.0 ? d * d / a_jj : -1.0;
+      if (rel < min_pivot) {
+        min_pivot = rel;
+        min_pivot_row = perm[f + q];
+      }
+    }
+  }
+  if (!(min_pivot > options.min_relative_pivot)) {
+    throw InputError(where, "a numerically singular matrix (pivot " + std::to_string(min_pivot) +
+                                " of its diagonal entry at row " + std::to_string(min_pivot_row) + ")",
+                     "a symmetric positive definite matrix (pivots above " +
+                         std::to_string(options.min_relative_pivot) + " of the diagonal)");
+  }
+
+  // Block Takahashi recurrence (header), supernodes from the last to the
+  // first; Z overwrites L block by block.
+  Eigen::MatrixXd Dinv, U, ZRJ;
+  for (int J = nsuper - 1; J >= 0; --J) {
+    const int f = super[J], w = super[J + 1] - f, nr = Lpi[J + 1] - Lpi[J], m = nr - w;
+    MatMap blk(Lx + Lpx[J], nr, w, Eigen::OuterStride<>(nr));
+    Dinv.setIdentity(w, w);
+    blk.topRows(w).triangularView<Eigen::Lower>().solveInPlace(Dinv);  // L_JJ⁻¹ (lower triangular)
+    auto zjj = blk.topRows(w);
+    zjj.triangularView<Eigen::Lower>() = Dinv.transpose() * Dinv.triangularView<Eigen::Lower>();
+    if (m == 0) continue;
+    U.noalias() = blk.bottomRows(m) * Dinv.triangularView<Eigen::Lower>();  // U = L_RJ L_JJ⁻¹
+    // Gather Z_RR (lower triangle) from the ancestors' final blocks.
+    const int* R = Ls + Lpi[J] + w;
+    MatMap Y(buf.data(), m, m, Eigen::OuterStride<>(m));
+    for_each_ancestor(R, m, [&](int q0, int q1, int K) {
+      const int fK = super[K], nrK = Lpi[K + 1] - Lpi[K];
+      for (int q = q0; q < q1; ++q) {
+        const double* col = Lx + Lpx[K] + static_cast<long>(R[q] - fK) * nrK;
+        for (int p = q; p < m; ++p) Y(p, q) = col[pos[sz(p)]];
+      }
+    });
     ZRJ.noalias() = -(Y.selfadjointView<Eigen::Lower>() * U);
-    blk.topRows(w).noalias() = Dinv.transpose() * Dinv;
-    blk.topRows(w).noalias() -= U.transpose() * ZRJ;
+    zjj.triangularView<Eigen::Lower>() -= U.transpose() * ZRJ;  // symmetric: the lower half
     blk.bottomRows(m) = ZRJ;
   }
 
   // Read Z back onto A's pattern in A's numbering: (A⁻¹)_ij = Z_{π(i), π(j)}.
-  std::vector<int> inverse_perm(sz(n));
-  for (int k = 0; k < n; ++k) inverse_perm[sz(perm[k])] = k;
   for (int j = 0; j < n; ++j) {
     const int pj = inverse_perm[sz(j)];
     for (int p = Ap[j]; p < Ap[j + 1]; ++p) {
       const int pi = inverse_perm[sz(Ai[p])];
-      const int r = std::max(pi, pj), c = std::min(pi, pj);
-      const int K = super_of[sz(c)];
-      const int fK = super[K], lK = super[K + 1], nrK = Lpi[K + 1] - Lpi[K];
-      int local = r - fK;
-      if (r >= lK) {
-        const int* rowsK = Ls + Lpi[K];
-        const int* at = std::lower_bound(rowsK + (lK - fK), rowsK + nrK, r);
-        if (at == rowsK + nrK || *at != r) {
-          throw std::runtime_error("selected_inverse: entry (" + std::to_string(Ai[p]) + ", " + std::to_string(j) +
-                                   ") of A is not on the factor's pattern");
-        }
-        local = static_cast<int>(at - rowsK);
+      const long at = locate(std::max(pi, pj), std::min(pi, pj));
+      if (at < 0) {
+        throw std::runtime_error("selected_inverse: entry (" + std::to_string(Ai[p]) + ", " + std::to_string(j) +
+                                 ") of A is not on the factor's pattern");
       }
-      Ax[p] = Lx[Lpx[K] + local + static_cast<long>(c - fK) * nrK];
+      Ax[p] = Lx[at];
     }
   }
 
   if (info) {
     info->factor_nonzeros = static_cast<std::int64_t>(L->xsize);
-    info->simplicial_nonzeros = static_cast<std::int64_t>(lnz);
-    info->factor_flops = flops;
-    info->ordering = ordering_name(L->ordering);
+    info->simplicial_nonzeros = static_cast<std::int64_t>(ch.cc.lnz);
+    info->factor_flops = ch.cc.fl;
     info->supernodes = nsuper;
     info->largest_front = largest_front;
     info->min_relative_pivot = min_pivot;

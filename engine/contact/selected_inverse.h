@@ -16,10 +16,13 @@
 // elimination tree's path closure), so the recurrence never leaves that pattern,
 // and the pattern of A lies inside the pattern of L + Lᵀ.
 //
-// The implementation works on CHOLMOD's supernodal factor, with the block form
-// of the recurrence (Lin, Yang, Meza, Lu, Ying & E 2011, "SelInv — an algorithm
-// for selected inversion of a sparse symmetric matrix", ACM TOMS 37(4):40,
-// Alg. 2): for a supernode J (columns J, rows R below them, L_JJ dense lower
+// CHOLMOD analyses A (fill-reducing ordering, supernodal pattern); the
+// numerical factorisation (right-looking supernodal Cholesky) and the
+// recurrence run here on that pattern with Eigen's dense kernels, which are
+// several times faster than the reference BLAS CHOLMOD links on Debian. The
+// recurrence is taken in its block form (Lin, Yang, Meza, Lu, Ying & E 2011,
+// "SelInv — an algorithm for selected inversion of a sparse symmetric
+// matrix", ACM TOMS 37(4):40, Alg. 2): for a supernode J (columns J, rows R below them, L_JJ dense lower
 // triangular, L_RJ dense), with U = L_RJ L_JJ⁻¹,
 //     Z_RJ = −Z_RR U,     Z_JJ = L_JJ⁻ᵀ L_JJ⁻¹ − Uᵀ Z_RJ,
 // supernodes taken from the last to the first. Z_RR is gathered from the
@@ -43,6 +46,10 @@ struct SelectedInverseOptions {
   // network with rigid-body modes factorises to pivots of round-off size,
   // ~1e-16 of the diagonal, which need not come out negative).
   double min_relative_pivot = 1e-12;
+  // When A is made of dense b×b blocks (b = 3: the node blocks of a spring
+  // network), the ordering is computed on the graph of the blocks (b² times
+  // smaller) and expanded. 1: order A's own graph. Ignored unless b divides n.
+  int block_size = 1;
 };
 
 struct SelectedInverseInfo {

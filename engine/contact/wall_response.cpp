@@ -45,6 +45,7 @@ CondensedWall condense_wall(const anatomy::WallMesh& wall, const anatomy::Topolo
   // (a lumen edge is a tet edge), so it lies on K's pattern: the selected
   // inverse gives them exactly, without a solve per vertex.
   SelectedInverseOptions options;
+  options.block_size = 3;  // order the node graph
   const Eigen::SparseMatrix<double> Z = [&] {
     try {
       return selected_inverse(K, options, nullptr, where);
