@@ -33,6 +33,47 @@ struct Cholmod {
   Cholmod& operator=(const Cholmod&) = delete;
 };
 
+using BlockRef = Eigen::Ref<Eigen::MatrixXd, 0, Eigen::OuterStride<>>;
+
+// X := X⁻¹ for X lower triangular, in place on the lower triangle (the upper
+// one is not touched). Recursive halving, X = [A 0; B C] ⇒
+// X⁻¹ = [A⁻¹ 0; −C⁻¹ B A⁻¹ C⁻¹]: w³/3 flops in matrix products (LAPACK's
+// dtrtri does the same, Anderson et al. 1999, LAPACK Users' Guide).
+void invert_lower(BlockRef X, Eigen::MatrixXd& tmp) {
+  const Eigen::Index w = X.rows();
+  if (w <= 48) {
+    tmp.setIdentity(w, w);
+    X.triangularView<Eigen::Lower>().solveInPlace(tmp);
+    X.triangularView<Eigen::Lower>() = tmp;
+    return;
+  }
+  const Eigen::Index h = w / 2;
+  invert_lower(X.topLeftCorner(h, h), tmp);
+  invert_lower(X.bottomRightCorner(w - h, w - h), tmp);
+  auto B = X.bottomLeftCorner(w - h, h);
+  tmp.noalias() = B * X.topLeftCorner(h, h).triangularView<Eigen::Lower>();
+  B.noalias() = -(X.bottomRightCorner(w - h, w - h).triangularView<Eigen::Lower>() * tmp);
+}
+
+// X := Xᵀ X for X lower triangular, the (symmetric) result in the lower
+// triangle. X = [A 0; B C] ⇒ XᵀX = [AᵀA + BᵀB, BᵀC; CᵀB, CᵀC] (LAPACK's
+// dlauum), w³/3 flops.
+void lower_gram(BlockRef X, Eigen::MatrixXd& tmp) {
+  const Eigen::Index w = X.rows();
+  if (w <= 48) {
+    tmp.noalias() = X.triangularView<Eigen::Lower>().transpose() * X.triangularView<Eigen::Lower>().toDenseMatrix();
+    X.triangularView<Eigen::Lower>() = tmp;
+    return;
+  }
+  const Eigen::Index h = w / 2;
+  auto B = X.bottomLeftCorner(w - h, h);
+  lower_gram(X.topLeftCorner(h, h), tmp);
+  X.topLeftCorner(h, h).selfadjointView<Eigen::Lower>().rankUpdate(B.transpose());  // + BᵀB
+  tmp.noalias() = X.bottomRightCorner(w - h, w - h).triangularView<Eigen::Lower>().transpose() * B;
+  B = tmp;  // CᵀB
+  lower_gram(X.bottomRightCorner(w - h, w - h), tmp);
+}
+
 std::string ordering_name(int ordering) {
   switch (ordering) {
     case CHOLMOD_NATURAL: return "natural";
@@ -294,16 +335,15 @@ Eigen::SparseMatrix<double> selected_inverse(const Eigen::SparseMatrix<double>& 
 
   // Block Takahashi recurrence (header), supernodes from the last to the
   // first; Z overwrites L block by block.
-  Eigen::MatrixXd Dinv, U, ZRJ;
+  Eigen::MatrixXd U, ZRJ, tmp;
   for (int J = nsuper - 1; J >= 0; --J) {
     const int f = super[J], w = super[J + 1] - f, nr = Lpi[J + 1] - Lpi[J], m = nr - w;
     MatMap blk(Lx + Lpx[J], nr, w, Eigen::OuterStride<>(nr));
-    Dinv.setIdentity(w, w);
-    blk.topRows(w).triangularView<Eigen::Lower>().solveInPlace(Dinv);  // L_JJ⁻¹ (lower triangular)
     auto zjj = blk.topRows(w);
-    zjj.triangularView<Eigen::Lower>() = Dinv.transpose() * Dinv.triangularView<Eigen::Lower>();
+    invert_lower(zjj, tmp);  // L_JJ⁻¹
+    if (m > 0) U.noalias() = blk.bottomRows(m) * zjj.triangularView<Eigen::Lower>();  // U = L_RJ L_JJ⁻¹
+    lower_gram(zjj, tmp);  // L_JJ⁻ᵀ L_JJ⁻¹
     if (m == 0) continue;
-    U.noalias() = blk.bottomRows(m) * Dinv.triangularView<Eigen::Lower>();  // U = L_RJ L_JJ⁻¹
     // Gather Z_RR (lower triangle) from the ancestors' final blocks.
     const int* R = Ls + Lpi[J] + w;
     MatMap Y(buf.data(), m, m, Eigen::OuterStride<>(m));

@@ -175,7 +175,9 @@ TEST(SelectedInverse, MatchesDenseInverseOnRandomSparseSpdMatrices) {
                                                : std::uniform_int_distribution<int>(1, 150)(rng);
       const SpMat A = random_case(kind, n, rng);
       SelectedInverseInfo info;
-      const SpMat Z = selected_inverse(A, {}, &info);
+      SelectedInverseOptions options;
+      if (kind == Kind::BlockSprings && rep % 2 == 1) options.block_size = 3;  // ordering on the node graph
+      const SpMat Z = selected_inverse(A, options, &info);
       const double err = pattern_error(A, Z);
       worst = std::max(worst, err);
       EXPECT_LT(err, 1e-10) << name(kind) << " n = " << n << " case " << cases;
@@ -186,6 +188,53 @@ TEST(SelectedInverse, MatchesDenseInverseOnRandomSparseSpdMatrices) {
   }
   EXPECT_GE(cases, 80);
   std::printf("%d random cases, worst relative error %.3g\n", cases, worst);
+}
+
+TEST(SelectedInverse, MatchesDenseInverseOnLargerBlockGrids) {
+  // 3×3 blocks on a 2D grid of nodes with diagonals (deep supernode trees,
+  // wide fronts), both orderings.
+  std::mt19937_64 rng(5);
+  for (int side : {12, 20}) {
+    const int nodes = side * side;
+    Triplets off;
+    auto link = [&](int a, int b) {
+      for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) off.emplace_back(3 * std::max(a, b) + i, 3 * std::min(a, b) + j, value(rng));
+    };
+    for (int y = 0; y < side; ++y)
+      for (int x = 0; x < side; ++x) {
+        const int v = y * side + x;
+        if (x + 1 < side) link(v, v + 1);
+        if (y + 1 < side) link(v, v + side);
+        if (x + 1 < side && y + 1 < side) link(v, v + side + 1);
+      }
+    for (int a = 0; a < nodes; ++a)
+      for (int j = 0; j < 3; ++j)
+        for (int i = j + 1; i < 3; ++i) off.emplace_back(3 * a + i, 3 * a + j, value(rng));
+    const SpMat A = assemble(3 * nodes, off, rng, true);
+    for (int b : {1, 3}) {
+      SelectedInverseOptions options;
+      options.block_size = b;
+      SelectedInverseInfo info;
+      const SpMat Z = selected_inverse(A, options, &info);
+      EXPECT_LT(pattern_error(A, Z), 1e-10) << side << "² nodes, block size " << b;
+      EXPECT_GT(info.supernodes, 1);
+      EXPECT_GT(info.simplicial_nonzeros, (A.nonZeros() + A.rows()) / 2);  // fill
+    }
+  }
+}
+
+TEST(SelectedInverse, MatchesDenseInverseOnDenseMatrices) {
+  // One wide supernode: the recursive triangular inverse and Gram product of
+  // the diagonal block at several depths.
+  std::mt19937_64 rng(9);
+  for (int n : {47, 49, 97, 230}) {
+    Triplets off;
+    for (int j = 0; j < n; ++j)
+      for (int i = j + 1; i < n; ++i) off.emplace_back(i, j, value(rng));
+    const SpMat A = assemble(n, off, rng, true);
+    EXPECT_LT(pattern_error(A, selected_inverse(A)), 1e-10) << "n = " << n;
+  }
 }
 
 TEST(SelectedInverse, LowerTriangleAloneGivesTheSameEntries) {
