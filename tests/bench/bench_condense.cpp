@@ -27,8 +27,10 @@
 #include "engine/contact/broad_phase.h"
 #include "engine/contact/selected_inverse.h"
 #include "engine/contact/wall_response.h"
+#include "engine/error.h"
 #include "engine/guidewire/device.h"
 #include "engine/model.h"
+#include "tests/step/step_fixtures.h"
 
 namespace {
 
@@ -173,6 +175,32 @@ void BM_MakeModelRenalScenario(benchmark::State& state) {
   state.counters["ru_maxrss [MB]"] = maxrss_mb();
 }
 BENCHMARK(BM_MakeModelRenalScenario)->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
+
+// The step tests' phantom (tests/step/step_fixtures.h: cropped renal, 0.8 mm)
+// decimated to range(0) lumen facets (0: undecimated), as the step fixtures
+// could use it: the bake (cached) and condense_wall.
+void BM_CondenseStepPhantom(benchmark::State& state) {
+  anatomy::BakeParams p;
+  p.grading = {1e-3, 1e-3};
+  p.decimate_to_facets = static_cast<int>(state.range(0));
+  anatomy::BakeOptions o;
+  o.cache_dir = cache_dir();
+  std::filesystem::create_directories(o.cache_dir);
+  anatomy::BakeResult r;
+  try {
+    r = anatomy::bake_anatomy(step_testing::small_renal(), p, o);
+  } catch (const InputError& e) {
+    state.SkipWithError(e.what());
+    return;
+  }
+  for (auto _ : state) {
+    const contact::CondensedWall w = contact::condense_wall(r.model->wall, r.model->topology);
+    benchmark::DoNotOptimize(w.vertex_compliance.data());
+  }
+  state.counters["lumen facets"] = static_cast<double>(r.model->lumen.facets.size());
+  state.counters["wall DOF"] = 3.0 * static_cast<double>(r.model->wall.nodes.size());
+}
+BENCHMARK(BM_CondenseStepPhantom)->Arg(3000)->Arg(0)->Iterations(1)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 
