@@ -50,7 +50,7 @@ CondensedWall condense_wall(const anatomy::WallMesh& wall, const anatomy::Topolo
     try {
       return selected_inverse(K, options, nullptr, where);
     } catch (const InputError& e) {
-      throw InputError(where, "a singular or indefinite linearised wall network (" + e.found() + ")",
+      throw InputError(where, "a linearised wall network (3 rows per node) that is " + e.found(),
                        "a positive definite network (tethers on, no free parts)");
     }
   }();

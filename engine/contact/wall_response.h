@@ -3,12 +3,14 @@
 //
 // Contact on a facet pushes its three vertices, with the SSP's barycentric
 // weights w, into the tetrahedral spring network of the wall (wall.h,
-// springs.h). For the 1 ms step the network is condensed at bake time: the
-// linearised network K (tangent stiffness at rest, springs plus tethers) is
-// factorised once (Eigen SimplicialLDLT) and solved for a unit load along each
-// axis at each lumen vertex, keeping the 3×3 compliance blocks C_ii of every
-// lumen vertex and C_ij of every lumen edge (static condensation onto the lumen
-// surface; Guyan 1965, "Reduction of stiffness and mass matrices", AIAA J 3(2)).
+// springs.h). For the 1 ms step the network is condensed at bake time onto
+// the lumen surface (static condensation; Guyan 1965, "Reduction of stiffness
+// and mass matrices", AIAA J 3(2)): of K⁻¹, K the linearised network (tangent
+// stiffness at rest, springs plus tethers), it keeps the 3×3 compliance blocks
+// C_ii of every lumen vertex and C_ij of every lumen edge. These lie on K's
+// own sparsity pattern (a lumen edge is a spring), so they come exactly from
+// the selected inverse of K (selected_inverse.h: one sparse factorisation and
+// the Takahashi recurrence), not from a solve per vertex.
 // With ν_i the angle-weighted normal of lumen vertex i, a contact at weights w
 // sees the point compliance
 //     c(w) = Σ_ij w_i w_j a_ij,   a_ij = ν_iᵀ C_ij ν_j,     k_w = 1/c  (N/m)
