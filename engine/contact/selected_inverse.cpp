@@ -144,6 +144,8 @@ Eigen::SparseMatrix<double> selected_inverse(const Eigen::SparseMatrix<double>& 
   };
   cholmod_sparse a = view(Z);
   const int b = options.block_size;
+  std::vector<int> order;  // given fill-reducing ordering (from the block graph), or empty
+  std::string order_name;
   if (b > 1 && n % b == 0) {
     // Order the graph of the b×b blocks (AMD and METIS, CHOLMOD keeps the
     // better), then analyse A with that ordering expanded to its entries.
@@ -165,30 +167,27 @@ Eigen::SparseMatrix<double> selected_inverse(const Eigen::SparseMatrix<double>& 
     gc.method[0].ordering = CHOLMOD_AMD;
     gc.method[1].ordering = CHOLMOD_METIS;
     cholmod_factor* Lg = cholmod_analyze(&g, &gc);
-    std::vector<int> order;
-    int chosen = -1;
     if (Lg) {
       order.resize(sz(n));
       const int* pg = static_cast<const int*>(Lg->Perm);
       for (int k = 0; k < nb; ++k)
         for (int d = 0; d < b; ++d) order[sz(b * k + d)] = b * pg[k] + d;
-      chosen = Lg->ordering;
+      order_name = ordering_name(Lg->ordering) + " on " + std::to_string(b) + "×" + std::to_string(b) + " blocks";
       cholmod_free_factor(&Lg, &gc);
     }
     const int status = gc.status;
     cholmod_finish(&gc);
     if (status == CHOLMOD_OUT_OF_MEMORY) throw std::bad_alloc();
-    if (!order.empty()) {
-      ch.cc.nmethods = 1;
-      ch.cc.method[0].ordering = CHOLMOD_GIVEN;
-      ch.cc.postorder = 1;
-      ch.L = cholmod_analyze_p(&a, order.data(), nullptr, 0, &ch.cc);
-      if (info) info->ordering = ordering_name(chosen) + " on " + std::to_string(b) + "×" + std::to_string(b) + " blocks";
-    }
+    // Any other failure on the block graph: order A's own graph below.
   }
-  if (!ch.L) {
-    ch.L = cholmod_analyze(&a, &ch.cc);
-    if (ch.L && info) info->ordering = ordering_name(ch.L->ordering);
+  if (!order.empty()) {
+    ch.cc.nmethods = 1;
+    ch.cc.method[0].ordering = CHOLMOD_GIVEN;
+    ch.cc.postorder = 1;
+    ch.L = cholmod_analyze_p(&a, order.data(), nullptr, 0, &ch.cc);
+  } else {
+    ch.L = cholmod_analyze(&a, &ch.cc);  // CHOLMOD's default: AMD, and METIS when AMD fills much
+    if (ch.L) order_name = ordering_name(ch.L->ordering);
   }
   check_status(ch.cc, "cholmod_analyze");
   if (!ch.L) throw std::runtime_error("selected_inverse: cholmod_analyze returned no factor");
@@ -374,6 +373,7 @@ Eigen::SparseMatrix<double> selected_inverse(const Eigen::SparseMatrix<double>& 
   }
 
   if (info) {
+    info->ordering = order_name;
     info->factor_nonzeros = static_cast<std::int64_t>(L->xsize);
     info->simplicial_nonzeros = static_cast<std::int64_t>(ch.cc.lnz);
     info->factor_flops = ch.cc.fl;

@@ -419,6 +419,18 @@ TEST(SelectedInverse, CondenseWallMatchesDirectSolves) {
   }
 }
 
+TEST(SelectedInverse, CondenseWallIsDeterministic) {
+  // The condensed wall feeds the 1 ms step, whose replays must be bit-identical.
+  const anatomy::TriangleMesh tube = anatomy::fixtures::open_tube(12, 12, 3e-3, 20e-3);
+  const anatomy::Topology topology = anatomy::build_topology(tube);
+  const anatomy::WallMesh wall = anatomy::build_wall(tube, std::vector<double>(tube.vertices.size(), 0.6e-3));
+  const CondensedWall a = condense_wall(wall, topology), b = condense_wall(wall, topology);
+  EXPECT_EQ(a.vertex_compliance, b.vertex_compliance);
+  EXPECT_EQ(a.edge_compliance, b.edge_compliance);
+  EXPECT_EQ(a.vertex_normal_compliance, b.vertex_normal_compliance);
+  EXPECT_EQ(a.edge_normal_compliance, b.edge_normal_compliance);
+}
+
 TEST(SelectedInverse, CondenseWallRejectsAnUntetheredNetwork) {
   const anatomy::TriangleMesh sphere = anatomy::fixtures::icosphere(2, 5e-3);
   const anatomy::Topology topology = anatomy::build_topology(sphere);
