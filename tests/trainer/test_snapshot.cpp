@@ -1,0 +1,161 @@
+// fill_render_snapshot (trainer/snapshot.h): the content against a hand-made
+// state (which nodes, contact markers, summed wall displacements, tip nodes,
+// extras), against a stepped state in wall contact, and allocation-free.
+#include "trainer/snapshot.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <set>
+#include <vector>
+
+#include "tests/step/step_fixtures.h"
+
+#include "tests/allocation_counter.h"
+
+using endo::test_support::heap_allocations;
+
+namespace endo::trainer {
+namespace {
+
+TEST(Snapshot, HandMadeStateGivesTheDocumentedContent) {
+  const Model& m = step_testing::renal_model();
+  State s = make_state(m);
+  const int n = m.rod.n_nodes;
+  const double L = m.rod.length();
+  s.input.insertion_m = 0.05;
+  s.steps = 1234;
+  s.time = 1.234;
+  for (int k = 0; k < n; ++k) s.rod.x[static_cast<std::size_t>(k)] = Eigen::Vector3d(k * 1e-3, 2e-3, -k * 0.5e-3);
+  // Two contacts sharing vertices 10 and 12.
+  s.in_contact[140] = 1;
+  s.in_contact[145] = 1;
+  s.proxies[140].ssp = Eigen::Vector3d(1, 2, 3);
+  s.proxies[145].ssp = Eigen::Vector3d(4, 5, 6);
+  auto& a = s.wall_contacts[140];
+  a.vertices = {10, 11, 12};
+  a.displacement = {Eigen::Vector3d(1e-4, 0, 0), Eigen::Vector3d(0, 2e-4, 0), Eigen::Vector3d(0, 0, 3e-4)};
+  a.force = Eigen::Vector3d(0.1, 0.2, 0.3);
+  auto& b = s.wall_contacts[145];
+  b.vertices = {12, 13, 10};
+  b.displacement = {Eigen::Vector3d(0, 0, 1e-4), Eigen::Vector3d(5e-4, 0, 0), Eigen::Vector3d(2e-4, 0, 0)};
+  b.force = Eigen::Vector3d(-0.4, 0, 0);
+  // A node not in contact with a stale wall contact: ignored.
+  s.wall_contacts[100].vertices = {20, 21, 22};
+  s.wall_contacts[100].displacement[0] = Eigen::Vector3d(1, 1, 1);
+
+  Output o;
+  o.tip_grade = anatomy::Grade::Warning;
+  o.axial_force_N = -0.25;
+  SnapshotExtras x;
+  x.fluoro_time_s = 12.5;
+  x.contrast_on = true;
+  x.contrast_level = 0.6;
+  x.carm.primary_rad = 0.3;
+  x.carm.pixels_u = 200;
+  x.target = Eigen::Vector3d(0.1, 0.2, 0.3);
+  x.target_radius_m = 4e-3;
+
+  render::RenderSnapshot out;
+  prepare_render_snapshot(m, out);
+  fill_render_snapshot(m, s, o, x, out);
+
+  // Nodes: uniform edges L/(n−1); the sheath holds s_k ≤ L − 0.05, so the first
+  // drawn node is the last of those.
+  int held = 0;
+  while (held < n && held * L / (n - 1) <= L - 0.05 + 1e-9) ++held;
+  ASSERT_EQ(out.wire_nodes.size(), static_cast<std::size_t>(n - held + 1));
+  for (std::size_t i = 0; i < out.wire_nodes.size(); ++i)
+    EXPECT_EQ(out.wire_nodes[i], s.rod.x[static_cast<std::size_t>(held - 1) + i]);
+  EXPECT_DOUBLE_EQ(out.wire_radius_m, 0.5 * m.device.outer_diameter);
+  // Tip nodes: the last ones with arclength ≥ L − tip_length (30 mm of a 2 mm-edge wire: 15 or 16 nodes
+  // depending on how the boundary node rounds).
+  const int t = out.radiopaque_tip_nodes;
+  EXPECT_GE(t, 15);
+  EXPECT_LE(t, 16);
+  EXPECT_GE(m.rod.arclength[static_cast<std::size_t>(n - t)], L - m.device.tip_length - 1e-12);
+  EXPECT_LT(m.rod.arclength[static_cast<std::size_t>(n - t - 1)], L - m.device.tip_length + 1e-12);
+
+  ASSERT_EQ(out.contacts.size(), 2u);
+  EXPECT_EQ(out.contacts[0].point, Eigen::Vector3d(1, 2, 3));
+  EXPECT_EQ(out.contacts[0].force, Eigen::Vector3d(0.1, 0.2, 0.3));
+  EXPECT_EQ(out.contacts[1].point, Eigen::Vector3d(4, 5, 6));
+  EXPECT_EQ(out.contacts[1].force, Eigen::Vector3d(-0.4, 0, 0));
+
+  ASSERT_EQ(out.wall.size(), 4u);  // 10, 11, 12, 13 once each, in first-seen order
+  EXPECT_EQ(out.wall[0].vertex, 10);
+  EXPECT_EQ(out.wall[1].vertex, 11);
+  EXPECT_EQ(out.wall[2].vertex, 12);
+  EXPECT_EQ(out.wall[3].vertex, 13);
+  EXPECT_LT((out.wall[0].displacement - Eigen::Vector3d(3e-4, 0, 0)).norm(), 1e-18);
+  EXPECT_LT((out.wall[1].displacement - Eigen::Vector3d(0, 2e-4, 0)).norm(), 1e-18);
+  EXPECT_LT((out.wall[2].displacement - Eigen::Vector3d(0, 0, 4e-4)).norm(), 1e-18);
+  EXPECT_LT((out.wall[3].displacement - Eigen::Vector3d(5e-4, 0, 0)).norm(), 1e-18);
+
+  EXPECT_EQ(out.frame_index, 1234u);
+  EXPECT_EQ(out.time_s, 1.234);
+  EXPECT_EQ(out.tip_grade, anatomy::Grade::Warning);
+  EXPECT_EQ(out.feedback_force_n, -0.25);
+  EXPECT_EQ(out.fluoro_time_s, 12.5);
+  EXPECT_TRUE(out.contrast_on);
+  EXPECT_EQ(out.contrast_level, 0.6);
+  EXPECT_EQ(out.carm.primary_rad, 0.3);
+  EXPECT_EQ(out.carm.pixels_u, 200);
+  EXPECT_EQ(out.target, Eigen::Vector3d(0.1, 0.2, 0.3));
+  EXPECT_EQ(out.target_radius_m, 4e-3);
+
+  // At insertion 0 the wire is all in the sheath: only the tip node is drawn.
+  s.input.insertion_m = 0.0;
+  fill_render_snapshot(m, s, o, x, out);
+  ASSERT_EQ(out.wire_nodes.size(), 1u);
+  EXPECT_EQ(out.wire_nodes[0], s.rod.x.back());
+}
+
+TEST(Snapshot, SteppedStateInContactIsAllocationFreeAndConsistent) {
+  const Model& m = step_testing::renal_model();
+  State s = make_state(m);
+  int i = 1;
+  for (; i <= 2250; ++i) step(m, s, Input{0.02 * i * 1e-3, 0.0});
+  render::RenderSnapshot out;
+  prepare_render_snapshot(m, out);
+  const SnapshotExtras x;
+  int filled_with_contact = 0;
+  const long before = heap_allocations();
+  for (int j = 0; j < 500; ++j, ++i) {
+    const Output o = step(m, s, Input{0.02 * i * 1e-3, 0.3 * std::sin(i * 1e-3)});
+    fill_render_snapshot(m, s, o, x, out);
+    if (o.contact_count > 0) ++filled_with_contact;
+    // The markers are exactly the nodes in contact.
+    if (static_cast<int>(out.contacts.size()) != o.contact_count) {
+      ADD_FAILURE() << "step " << i << ": " << out.contacts.size() << " markers, " << o.contact_count << " contacts";
+      break;
+    }
+  }
+  const long after = heap_allocations();
+  EXPECT_EQ(after - before, 0);
+  ASSERT_GT(filled_with_contact, 0);
+  // The wall entries are unique vertices, each the sum of the contacts' displacements of it.
+  std::set<int> seen;
+  for (const auto& w : out.wall) {
+    EXPECT_TRUE(seen.insert(w.vertex).second) << "vertex " << w.vertex << " twice";
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    for (std::size_t k = 0; k < s.in_contact.size(); ++k)
+      if (s.in_contact[k])
+        for (std::size_t j = 0; j < 3; ++j)
+          if (s.wall_contacts[k].vertices[j] == w.vertex) sum += s.wall_contacts[k].displacement[j];
+    EXPECT_EQ(w.displacement, sum);
+  }
+  EXPECT_FALSE(out.wall.empty());
+  std::size_t k = 0;
+  for (std::size_t node = 0; node < s.in_contact.size(); ++node) {
+    if (!s.in_contact[node]) continue;
+    ASSERT_LT(k, out.contacts.size());
+    EXPECT_EQ(out.contacts[k].point, s.proxies[node].ssp);
+    EXPECT_EQ(out.contacts[k].force, s.wall_contacts[node].force);
+    ++k;
+  }
+  EXPECT_EQ(out.wire_nodes.back(), s.rod.x.back());
+}
+
+}  // namespace
+}  // namespace endo::trainer

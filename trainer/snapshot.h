@@ -1,0 +1,67 @@
+// What the haptic thread publishes for the visual thread (issue 5): the
+// render::RenderSnapshot of the live State, filled in place, allocation-free.
+//
+// Content (from the Model, State and the step's Output):
+//   wire_nodes       the rod nodes past the introducer sheath, proximal → distal,
+//                    starting with the last node still held by the sheath (so the
+//                    drawn wire starts at the sheath tip); at insertion 0 only the
+//                    tip node. The nodes inside the sheath lie outside the patient.
+//   wire_radius_m    the device's outer_diameter / 2 (contact geometry).
+//   radiopaque_tip_nodes  the visible nodes whose arclength is within the device's
+//                    tip_length of the distal end (the soft, coiled, radiopaque part).
+//   contacts         one marker per node in contact (State::in_contact): the SSP
+//                    (proxy) on the wall and the wall's force on the wire
+//                    (WallContact::force, the force on the HIP), in node order.
+//   wall             the wall displacement of every lumen vertex pushed by a
+//                    contact. A vertex shared by several contacts (adjacent
+//                    facets, two nodes on one facet) appears once with the SUM of
+//                    the contacts' displacements: the condensed wall is linear
+//                    (wall_response.h, superposition of the per-contact shapes), so
+//                    the sum is the displacement of the combined load. Entries in
+//                    first-seen order (node order, then the facet's vertex order).
+//   tip_grade        Output::tip_grade; feedback_force_n the signed axial feedback
+//                    Output::axial_force_N (> 0 pushes the hand back).
+//   frame_index      State::steps (seeds the fluoroscopy noise); time_s State::time.
+//   fluoroscopy time, contrast, C-arm command, target: from SnapshotExtras.
+//
+// prepare_render_snapshot reserves every vector to its maximum (wire nodes =
+// rod nodes, contacts = rod nodes, wall = 3 per rod node), after which
+// fill_render_snapshot never allocates. A TripleBuffer<RenderSnapshot> built
+// from a prepared prototype is therefore safe to fill from the haptic thread.
+#pragma once
+
+#include <Eigen/Core>
+
+#include "engine/anatomy/image.h"
+#include "engine/model.h"
+#include "engine/render/render.h"
+#include "engine/state.h"
+#include "engine/step.h"
+
+namespace endo::trainer {
+
+// What the session knows and the step does not.
+struct SnapshotExtras {
+  double fluoro_time_s = 0.0;      // accumulated fluoroscopy (pedal) time
+  bool contrast_on = false;
+  double contrast_level = 1.0;     // [0, 1]
+  render::CArm carm;               // the C-arm command (angles, geometry, image size)
+  Eigen::Vector3d target = Eigen::Vector3d::Zero();
+  double target_radius_m = 0.0;    // 0: no target drawn
+};
+
+// Reserves `out`'s vectors for `model` (allocates; call once, outside the loop).
+void prepare_render_snapshot(const Model& model, render::RenderSnapshot& out);
+
+// Fills `out` from the live state (see the header comment). Allocation-free
+// when `out` was prepared for the same model; never throws.
+void fill_render_snapshot(const Model& model, const State& state, const Output& output, const SnapshotExtras& extras,
+                          render::RenderSnapshot& out) noexcept;
+
+// The renderer's scene for `model`: its baked lumen (so WallDisplacement
+// vertex indices are the Model's lumen vertices), centerline and grading
+// weights, with an optional CT volume and lumen mask for the fluoroscopy
+// background (empty: no background). Throws what render::make_scene throws.
+render::Scene make_model_scene(const Model& model, anatomy::Volume ct = {}, const anatomy::Mask& lumen_mask = {});
+
+}  // namespace endo::trainer
