@@ -64,6 +64,7 @@
 // after read-back.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <memory>
 #include <stdexcept>
@@ -194,6 +195,11 @@ struct FluoroSettings {
   double window_high = 0.0;
   bool hud = true;
   int hud_scale = 0;  // glyph pixel size; 0: 1 + height/384
+  // A new C-arm geometry's background (a CPU ray march, ~1 s at 1024 × 768):
+  // false computes it inside render_fluoro (the frame waits); true computes it
+  // on a worker thread and the frames meanwhile show the previous background
+  // (or none when the image size changed), so the frame loop never stalls.
+  bool background_async = false;
 };
 
 // Orbit camera around `target`: azimuth about +z (superior) from the anterior
@@ -241,8 +247,16 @@ class Renderer {
   // Layers of the fluoroscopy, row 0 at the top, for tests and inspection:
   // the CPU background line integral L_ct (cached per geometry) and the
   // vessel chord length t_vessel (m) of the snapshot's deformed lumen.
+  // (synchronous: computed now if not cached).
   const std::vector<float>& background_line_integral(const CArm& carm, double mu_water_per_m);
+  // An asynchronous background (background_async) was requested and is not
+  // shown yet; ready: it is computed, and the next render_fluoro shows it.
+  bool background_pending() const;
+  bool background_ready() const;
   std::vector<float> vessel_thickness(const RenderSnapshot& snapshot);
+  // The lumen vertex normals the 3D view lights the snapshot's deformed wall
+  // with (rest normals except around the dent, see upload_wall in renderer.cpp).
+  std::vector<Eigen::Vector3f> deformed_normals(const RenderSnapshot& snapshot);
 
   std::string gl_renderer() const;
 
@@ -252,7 +266,9 @@ class Renderer {
 };
 
 // The CPU ray march behind background_line_integral (no GL): row-major,
-// pixels_u × pixels_v, row 0 at the top. An empty volume gives zeros.
-std::vector<float> ct_line_integrals(const anatomy::Volume& ct_hu, const CArm& carm, double mu_water_per_m);
+// pixels_u × pixels_v, row 0 at the top. An empty volume gives zeros. When
+// `cancel` becomes true the march stops between rows (the rest left zero).
+std::vector<float> ct_line_integrals(const anatomy::Volume& ct_hu, const CArm& carm, double mu_water_per_m,
+                                     const std::atomic<bool>* cancel = nullptr);
 
 }  // namespace endo::render

@@ -3,12 +3,18 @@
 #include <GL/glcorearb.h>
 
 #include <algorithm>
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
 #include <array>
+#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <limits>
 #include <map>
 #include <string>
+#include <thread>
 
 #include <Eigen/Geometry>
 
@@ -458,8 +464,13 @@ struct Renderer::Impl {
   GLuint wire_vao = 0, wire_vbo = 0, lit_vao = 0, lit_vbo = 0, empty_vao = 0;
   GLuint background_tex = 0;
   Target thickness_rt, wire_rt, fluoro_rt, view_rt;
-  std::vector<float> base_positions, positions;
-  std::vector<int> displaced;  // vertices moved in the current upload
+  std::vector<float> base_positions, positions, base_normals, normals;
+  std::vector<int> vertex_facet_begin, vertex_facets;  // CSR: the facets around each lumen vertex
+  static constexpr std::uint8_t kDisplaced = 1, kPositionChanged = 2, kRenormalled = 4, kNormalChanged = 8;
+  std::vector<std::uint8_t> mark;  // per vertex, the flags above (all clear between uploads)
+  std::vector<int> displaced;      // vertices moved in the current upload
+  std::vector<int> renormalled;    // their 1-ring, normals recomputed in the current upload
+  std::vector<int> changed, normal_changed;  // scratch: vertices to upload
   VertexGrid grid;
   std::vector<float> colors, halo_distance;  // per vertex: RGBA, distance to the nearest node (inf: none)
   std::vector<int> tinted;                   // vertices coloured by the halo in the current upload
@@ -469,29 +480,124 @@ struct Renderer::Impl {
   double background_mu = 0.0;
   std::vector<float> background;
   float background_min = 0.0f, background_max = 0.0f;
+  int background_w = 0, background_h = 0;  // size of background_tex
+  struct BackgroundJob {
+    std::thread thread;
+    std::atomic<bool> done{false}, cancel{false};
+    CArm carm;
+    double mu = 0.0;
+    std::vector<float> result;
+  };
+  std::unique_ptr<BackgroundJob> job;  // the asynchronous background being computed
 
   Impl(std::shared_ptr<const Scene> s, const ContextParams& cp) : scene(std::move(s)), context(cp) {}
+  ~Impl() { stop_job(); }
 
+  // Deformed wall (render.h): the snapshot's displacements (duplicates summed)
+  // on the rest positions, and the angle-weighted normals recomputed for the
+  // displaced vertices and their 1-ring (every vertex of a facet incident to a
+  // displaced vertex), so the lighting follows the dent. Vertices displaced or
+  // re-normalled by the previous upload and not by this one get their rest
+  // position and normal back. Only the changed vertices are uploaded, in runs.
   void upload_wall(const RenderSnapshot& snap) {
     check_snapshot(snap, scene->lumen.vertices.size());
-    int lo = static_cast<int>(positions.size() / 3), hi = -1;
-    for (int v : displaced) {
-      for (int k = 0; k < 3; ++k) positions[3 * static_cast<std::size_t>(v) + static_cast<std::size_t>(k)] = base_positions[3 * static_cast<std::size_t>(v) + static_cast<std::size_t>(k)];
-      lo = std::min(lo, v);
-      hi = std::max(hi, v);
+    changed.clear();
+    for (int v : displaced) {  // back to rest
+      const std::size_t i = static_cast<std::size_t>(v);
+      for (std::size_t k = 0; k < 3; ++k) positions[3 * i + k] = base_positions[3 * i + k];
+      mark[i] |= kPositionChanged;
+      changed.push_back(v);
     }
     displaced.clear();
     for (const auto& w : snap.wall) {
       const std::size_t v = static_cast<std::size_t>(w.vertex);
-      const Vec3 p = scene->lumen.vertices[v] + w.displacement;
-      for (int k = 0; k < 3; ++k) positions[3 * v + static_cast<std::size_t>(k)] = static_cast<float>(p[k]);
-      displaced.push_back(w.vertex);
-      lo = std::min(lo, w.vertex);
-      hi = std::max(hi, w.vertex);
+      if (!(mark[v] & kDisplaced)) {
+        mark[v] |= kDisplaced;
+        displaced.push_back(w.vertex);
+        for (std::size_t k = 0; k < 3; ++k) positions[3 * v + k] = base_positions[3 * v + k];
+      }
+      for (std::size_t k = 0; k < 3; ++k)
+        positions[3 * v + k] = static_cast<float>(positions[3 * v + k] + w.displacement[static_cast<int>(k)]);
+      if (!(mark[v] & kPositionChanged)) {
+        mark[v] |= kPositionChanged;
+        changed.push_back(w.vertex);
+      }
     }
-    if (hi >= lo)
-      glNamedBufferSubData(lumen_pos, static_cast<GLintptr>(lo) * 12, static_cast<GLsizeiptr>(hi - lo + 1) * 12,
-                           positions.data() + 3 * static_cast<std::size_t>(lo));
+    // Normals: the previous 1-ring back to rest, the new 1-ring recomputed.
+    normal_changed.clear();
+    for (int v : renormalled) {
+      const std::size_t i = static_cast<std::size_t>(v);
+      for (std::size_t k = 0; k < 3; ++k) normals[3 * i + k] = base_normals[3 * i + k];
+      mark[i] |= kNormalChanged;
+      normal_changed.push_back(v);
+    }
+    renormalled.clear();
+    for (int v : displaced)
+      for (int e = vertex_facet_begin[static_cast<std::size_t>(v)]; e < vertex_facet_begin[static_cast<std::size_t>(v) + 1]; ++e)
+        for (int u : scene->lumen.facets[static_cast<std::size_t>(vertex_facets[static_cast<std::size_t>(e)])]) {
+          const std::size_t ui = static_cast<std::size_t>(u);
+          if (mark[ui] & kRenormalled) continue;
+          mark[ui] |= kRenormalled;
+          renormalled.push_back(u);
+          if (!(mark[ui] & kNormalChanged)) {
+            mark[ui] |= kNormalChanged;
+            normal_changed.push_back(u);
+          }
+        }
+    for (int v : renormalled) {
+      const Eigen::Vector3f n = deformed_normal(v);
+      for (int k = 0; k < 3; ++k) normals[3 * static_cast<std::size_t>(v) + static_cast<std::size_t>(k)] = n[k];
+    }
+    upload_runs(lumen_pos, positions, 3, changed);
+    upload_runs(lumen_normal, normals, 3, normal_changed);
+    for (int v : changed) mark[static_cast<std::size_t>(v)] &= static_cast<std::uint8_t>(~kPositionChanged);
+    for (int v : normal_changed) mark[static_cast<std::size_t>(v)] &= static_cast<std::uint8_t>(~kNormalChanged);
+    for (int v : displaced) mark[static_cast<std::size_t>(v)] &= static_cast<std::uint8_t>(~kDisplaced);
+    for (int v : renormalled) mark[static_cast<std::size_t>(v)] &= static_cast<std::uint8_t>(~kRenormalled);
+  }
+
+  Eigen::Vector3f position(int v) const {
+    const std::size_t i = 3 * static_cast<std::size_t>(v);
+    return {positions[i], positions[i + 1], positions[i + 2]};
+  }
+
+  // Angle-weighted vertex normal (Thürmer & Wüthrich 1998, as anatomy::vertex_normals)
+  // over the current (deformed) positions.
+  Eigen::Vector3f deformed_normal(int v) const {
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    for (int e = vertex_facet_begin[static_cast<std::size_t>(v)]; e < vertex_facet_begin[static_cast<std::size_t>(v) + 1]; ++e) {
+      const auto& f = scene->lumen.facets[static_cast<std::size_t>(vertex_facets[static_cast<std::size_t>(e)])];
+      int c = 0;
+      while (f[static_cast<std::size_t>(c)] != v) ++c;
+      const Eigen::Vector3d p = position(v).cast<double>();
+      const Eigen::Vector3d q = position(f[static_cast<std::size_t>((c + 1) % 3)]).cast<double>();
+      const Eigen::Vector3d r = position(f[static_cast<std::size_t>((c + 2) % 3)]).cast<double>();
+      const Eigen::Vector3d n = (q - p).cross(r - p);
+      const double nn = n.norm(), denom = (q - p).norm() * (r - p).norm();
+      if (!(nn > 0.0) || !(denom > 0.0)) continue;
+      sum += std::acos(std::clamp((q - p).dot(r - p) / denom, -1.0, 1.0)) * (n / nn);
+    }
+    const double len = sum.norm();
+    return len > 0.0 ? Eigen::Vector3f((sum / len).cast<float>()) : Eigen::Vector3f::Zero();
+  }
+
+  // glNamedBufferSubData of the listed vertices (stride floats each), sorted and
+  // merged into runs with gaps of at most kRunGap vertices.
+  void upload_runs(GLuint buffer, const std::vector<float>& data, int stride, std::vector<int>& vertices) {
+    if (vertices.empty()) return;
+    std::sort(vertices.begin(), vertices.end());
+    constexpr int kRunGap = 32;
+    std::size_t a = 0;
+    while (a < vertices.size()) {
+      std::size_t b = a;
+      while (b + 1 < vertices.size() && vertices[b + 1] - vertices[b] <= kRunGap) ++b;
+      const int lo = vertices[a], hi = vertices[b];
+      const std::size_t bytes = sizeof(float) * static_cast<std::size_t>(stride);
+      glNamedBufferSubData(buffer, static_cast<GLintptr>(static_cast<std::size_t>(lo) * bytes),
+                           static_cast<GLsizeiptr>(static_cast<std::size_t>(hi - lo + 1) * bytes),
+                           data.data() + static_cast<std::size_t>(stride) * static_cast<std::size_t>(lo));
+      a = b + 1;
+    }
   }
 
   // The grade halo (render.h): wall vertices near a wire node take its grade colour.
@@ -543,9 +649,67 @@ struct Renderer::Impl {
                            colors.data() + 4 * static_cast<std::size_t>(lo));
   }
 
-  void ensure_background(const CArm& carm, double mu) {
-    if (have_background && background_mu == mu && same_projection(background_carm, carm)) return;
-    background = ct_line_integrals(scene->ct, carm, mu);
+  // The background L_ct for (carm, mu). Synchronous: computed now if the cache
+  // does not match. Asynchronous (FluoroSettings::background_async): a worker
+  // thread computes it (at a lower scheduling priority, on the CPUs the calling
+  // thread may use) and the frames meanwhile show the previous background, or
+  // none (zeros) when there is none of this image size; a newer geometry
+  // cancels a job still running for an older one.
+  void ensure_background(const CArm& carm, double mu, bool async) {
+    const auto matches = [&](const CArm& c, double m) { return m == mu && same_projection(c, carm); };
+    if (have_background && matches(background_carm, background_mu)) {
+      stop_job();
+      return;
+    }
+    if (!async) {
+      stop_job();
+      install_background(carm, mu, ct_line_integrals(scene->ct, carm, mu));
+      return;
+    }
+    if (job) {
+      if (job->done.load(std::memory_order_acquire)) {
+        job->thread.join();
+        const bool ours = matches(job->carm, job->mu);
+        if (ours) install_background(carm, mu, std::move(job->result));
+        job.reset();
+        if (ours) return;
+      } else if (matches(job->carm, job->mu)) {
+        return;  // still computing: keep showing what there is
+      } else {
+        stop_job();
+      }
+    }
+    job = std::make_unique<BackgroundJob>();
+    job->carm = carm;
+    job->mu = mu;
+    BackgroundJob* j = job.get();
+    const anatomy::Volume* ct = &scene->ct;
+    job->thread = std::thread([j, ct] {
+      setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), 10);  // per-thread nice (setpriority(2))
+      j->result = ct_line_integrals(*ct, j->carm, j->mu, &j->cancel);
+      j->done.store(true, std::memory_order_release);
+    });
+    if (background_w != carm.pixels_u || background_h != carm.pixels_v) {
+      // Nothing of this size to show meanwhile: no background.
+      have_background = false;
+      background.assign(static_cast<std::size_t>(carm.pixels_u) * static_cast<std::size_t>(carm.pixels_v), 0.0f);
+      background_min = background_max = 0.0f;
+      upload_background_texture(carm.pixels_u, carm.pixels_v);
+    }
+  }
+
+  bool background_pending() const { return job != nullptr; }
+  bool background_ready() const { return job != nullptr && job->done.load(std::memory_order_acquire); }
+
+  void stop_job() {
+    if (!job) return;
+    job->cancel.store(true, std::memory_order_relaxed);
+    job->thread.join();
+    job.reset();
+  }
+
+  void install_background(const CArm& carm, double mu, std::vector<float> values) {
+    background = std::move(values);
     background_carm = carm;
     background_mu = mu;
     have_background = true;
@@ -558,13 +722,21 @@ struct Renderer::Impl {
         background_max = std::max(background_max, l);
       }
     if (background_max == 0.0f) background_min = 0.0f;
-    if (background_tex) glDeleteTextures(1, &background_tex);
-    glCreateTextures(GL_TEXTURE_2D, 1, &background_tex);
-    glTextureStorage2D(background_tex, 1, GL_R32F, carm.pixels_u, carm.pixels_v);
-    glTextureParameteri(background_tex, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
-    glTextureParameteri(background_tex, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+    upload_background_texture(carm.pixels_u, carm.pixels_v);
+  }
+
+  void upload_background_texture(int w, int h) {
+    if (!background_tex || background_w != w || background_h != h) {
+      if (background_tex) glDeleteTextures(1, &background_tex);
+      glCreateTextures(GL_TEXTURE_2D, 1, &background_tex);
+      glTextureStorage2D(background_tex, 1, GL_R32F, w, h);
+      glTextureParameteri(background_tex, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+      glTextureParameteri(background_tex, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+      background_w = w;
+      background_h = h;
+    }
     glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
-    glTextureSubImage2D(background_tex, 0, 0, 0, carm.pixels_u, carm.pixels_v, GL_RED, GL_FLOAT, background.data());
+    glTextureSubImage2D(background_tex, 0, 0, 0, w, h, GL_RED, GL_FLOAT, background.data());
   }
 
   // Renders t_vessel into thickness_rt (bound on return).
@@ -676,7 +848,8 @@ Renderer::Renderer(std::shared_ptr<const Scene> scene, const ContextParams& cont
   const Scene& sc = *m.scene;
   const std::size_t nv = sc.lumen.vertices.size();
   m.base_positions.resize(nv * 3);
-  std::vector<float> normals(nv * 3);
+  std::vector<float>& normals = m.base_normals;
+  normals.resize(nv * 3);
   std::vector<float>& colors = m.colors;
   colors.resize(nv * 4);
   m.halo_distance.assign(nv, std::numeric_limits<float>::infinity());
@@ -691,6 +864,18 @@ Renderer::Renderer(std::shared_ptr<const Scene> scene, const ContextParams& cont
     colors[4 * i + 3] = 1.0f;
   }
   m.positions = m.base_positions;
+  m.normals = m.base_normals;
+  m.mark.assign(nv, 0);
+  m.vertex_facet_begin.assign(nv + 1, 0);
+  for (const auto& f : sc.lumen.facets)
+    for (int v : f) ++m.vertex_facet_begin[static_cast<std::size_t>(v) + 1];
+  for (std::size_t i = 1; i <= nv; ++i) m.vertex_facet_begin[i] += m.vertex_facet_begin[i - 1];
+  m.vertex_facets.resize(sc.lumen.facets.size() * 3);
+  {
+    std::vector<int> fill(m.vertex_facet_begin.begin(), m.vertex_facet_begin.end() - 1);
+    for (std::size_t f = 0; f < sc.lumen.facets.size(); ++f)
+      for (int v : sc.lumen.facets[f]) m.vertex_facets[static_cast<std::size_t>(fill[static_cast<std::size_t>(v)]++)] = static_cast<int>(f);
+  }
   std::vector<std::uint32_t> indices;
   indices.reserve(sc.lumen.facets.size() * 3);
   for (const auto& f : sc.lumen.facets)
@@ -698,7 +883,7 @@ Renderer::Renderer(std::shared_ptr<const Scene> scene, const ContextParams& cont
   glCreateBuffers(1, &m.lumen_pos);
   glNamedBufferData(m.lumen_pos, static_cast<GLsizeiptr>(m.positions.size() * 4), m.positions.data(), GL_DYNAMIC_DRAW);
   glCreateBuffers(1, &m.lumen_normal);
-  glNamedBufferData(m.lumen_normal, static_cast<GLsizeiptr>(normals.size() * 4), normals.data(), GL_STATIC_DRAW);
+  glNamedBufferData(m.lumen_normal, static_cast<GLsizeiptr>(normals.size() * 4), normals.data(), GL_DYNAMIC_DRAW);
   glCreateBuffers(1, &m.lumen_color);
   glNamedBufferData(m.lumen_color, static_cast<GLsizeiptr>(colors.size() * 4), colors.data(), GL_DYNAMIC_DRAW);
   glCreateBuffers(1, &m.lumen_index);
@@ -757,11 +942,14 @@ Renderer::~Renderer() {
   m.view_rt.release();
 }
 
+bool Renderer::background_pending() const { return impl_->background_pending(); }
+bool Renderer::background_ready() const { return impl_->background_ready(); }
+
 std::string Renderer::gl_renderer() const { return impl_->context.renderer(); }
 
 const std::vector<float>& Renderer::background_line_integral(const CArm& carm, double mu_water_per_m) {
   impl_->context.make_current();
-  impl_->ensure_background(carm, mu_water_per_m);
+  impl_->ensure_background(carm, mu_water_per_m, false);
   return impl_->background;
 }
 
@@ -781,11 +969,20 @@ std::vector<float> Renderer::vessel_thickness(const RenderSnapshot& snapshot) {
   return out;
 }
 
+std::vector<Eigen::Vector3f> Renderer::deformed_normals(const RenderSnapshot& snapshot) {
+  Impl& m = *impl_;
+  m.context.make_current();
+  m.upload_wall(snapshot);
+  std::vector<Eigen::Vector3f> out(m.normals.size() / 3);
+  for (std::size_t i = 0; i < out.size(); ++i) out[i] = Eigen::Vector3f(m.normals[3 * i], m.normals[3 * i + 1], m.normals[3 * i + 2]);
+  return out;
+}
+
 Frame Renderer::render_fluoro(const RenderSnapshot& s, const FluoroSettings& fs) {
   Impl& m = *impl_;
   validate_carm(s.carm);
   m.context.make_current();
-  m.ensure_background(s.carm, fs.mu_water_per_m);
+  m.ensure_background(s.carm, fs.mu_water_per_m, fs.background_async);
   m.upload_wall(s);
   m.thickness_pass(s.carm);
   m.wire_pass(s, fs);

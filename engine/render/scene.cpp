@@ -48,7 +48,8 @@ Scene make_scene(anatomy::TriangleMesh lumen, anatomy::Volume ct, const anatomy:
   return scene;
 }
 
-std::vector<float> ct_line_integrals(const anatomy::Volume& ct, const CArm& carm, double mu_water_per_m) {
+std::vector<float> ct_line_integrals(const anatomy::Volume& ct, const CArm& carm, double mu_water_per_m,
+                                     const std::atomic<bool>* cancel) {
   validate_carm(carm);
   const int W = carm.pixels_u, H = carm.pixels_v;
   std::vector<float> out(static_cast<std::size_t>(W) * static_cast<std::size_t>(H), 0.0f);
@@ -73,7 +74,8 @@ std::vector<float> ct_line_integrals(const anatomy::Volume& ct, const CArm& carm
     const double c01 = v(i, j, k1) * (1 - fx) + v(i1, j, k1) * fx, c11 = v(i, j1, k1) * (1 - fx) + v(i1, j1, k1) * fx;
     return (c00 * (1 - fy) + c10 * fy) * (1 - fz) + (c01 * (1 - fy) + c11 * fy) * fz;
   };
-  for (int row = 0; row < H; ++row)
+  for (int row = 0; row < H; ++row) {
+    if (cancel && cancel->load(std::memory_order_relaxed)) break;
     for (int col = 0; col < W; ++col) {
       const Vec3 Q = D + axes.u * ((col - 0.5 * (W - 1)) * pu) + axes.v * ((row - 0.5 * (H - 1)) * pv);
       const double len = (Q - S).norm();
@@ -104,6 +106,7 @@ std::vector<float> ct_line_integrals(const anatomy::Volume& ct, const CArm& carm
       out[static_cast<std::size_t>(row) * static_cast<std::size_t>(W) + static_cast<std::size_t>(col)] =
           static_cast<float>(mu_water_per_m * sum_hu_term * dt);
     }
+  }
   return out;
 }
 

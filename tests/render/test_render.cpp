@@ -247,6 +247,51 @@ TEST(VesselThickness, WallDisplacementMovesTheChord) {
   EXPECT_THROW(r.vessel_thickness(s), InputError);
 }
 
+// The dent's lighting: after any wall displacement the renderer's normals are
+// the angle-weighted normals of the displaced mesh (anatomy::vertex_normals on
+// a copy with the displacements applied, duplicates summed) at every vertex,
+// and the rest normals again once the displacement is gone.
+TEST(DeformedWall, NormalsAreThoseOfTheDisplacedMesh) {
+  auto scene = testing::sphere_scene(Vec3::Zero(), 6e-3, 0.5e-3);
+  Renderer r(scene);
+  const std::size_t nv = scene->lumen.vertices.size();
+  std::mt19937 rng(7);
+  std::uniform_int_distribution<int> pick(0, static_cast<int>(nv) - 1);
+  std::normal_distribution<double> g(0.0, 0.1e-3);  // no slivers: acos is ill-conditioned there
+  auto check = [&](const RenderSnapshot& s) {
+    anatomy::TriangleMesh moved = scene->lumen;
+    for (const auto& w : s.wall) moved.vertices[static_cast<std::size_t>(w.vertex)] += w.displacement;
+    // The renderer keeps positions in float: compare with the float-rounded mesh.
+    for (auto& p : moved.vertices) p = p.cast<float>().cast<double>();
+    const auto expected = anatomy::vertex_normals(moved);
+    const auto got = r.deformed_normals(s);
+    ASSERT_EQ(got.size(), nv);
+    double worst = 0.0;
+    for (std::size_t i = 0; i < nv; ++i) worst = std::max(worst, (got[i].cast<double>() - expected[i]).norm());
+    EXPECT_LT(worst, 1e-4);  // float positions; a wrong or missing 1-ring is off by > 1e-2
+    (void)worst;
+  };
+  RenderSnapshot s;
+  for (int round = 0; round < 5; ++round) {
+    s.wall.clear();
+    const int centre = pick(rng);
+    const Vec3 push = -3e-4 * (round + 1) * scene->lumen.vertices[static_cast<std::size_t>(centre)].normalized();
+    s.wall.push_back({centre, push});
+    for (int k = 0; k < 30; ++k) s.wall.push_back({pick(rng), Vec3(g(rng), g(rng), g(rng))});
+    s.wall.push_back({centre, 0.5 * push});  // a duplicate: summed
+    check(s);
+    // A dent tilts the normals around it (the check is not vacuous).
+    const auto dented = r.deformed_normals(s);
+    double tilt = 0.0;
+    for (std::size_t i = 0; i < nv; ++i) tilt = std::max(tilt, (dented[i].cast<double>() - scene->lumen_normals[i]).norm());
+    EXPECT_GT(tilt, 0.05);
+  }
+  s.wall.clear();
+  const auto rest = r.deformed_normals(s);
+  for (std::size_t i = 0; i < nv; ++i)
+    ASSERT_LT((rest[i].cast<double>() - scene->lumen_normals[i]).norm(), 1e-6) << "vertex " << i;
+}
+
 // ---------------------------------------------------------------------------
 // The renal phantom (cropped, 1 mm voxels).
 
@@ -398,6 +443,42 @@ TEST(Fluoroscopy, BackgroundShowsTheSpineDarkerThanSoftTissue) {
   far.isocenter += Vec3(0, 0, 2.0);
   const std::vector<float> none = ct_line_integrals(R.ps.scene->ct, far, 20.0);
   EXPECT_EQ(*std::max_element(none.begin(), none.end()), 0.0f);
+}
+
+// A new C-arm angle with background_async: the frame loop does not wait.
+// At a new image size there is no background to show meanwhile, so the first
+// frame is exactly the frame of the same scene without CT; once the worker is
+// done the frames are exactly the synchronous ones.
+TEST(Fluoroscopy, AsynchronousBackgroundShowsNoneThenTheSynchronousFrame) {
+  Renal& R = renal();
+  auto no_ct = std::make_shared<Scene>(*R.ps.scene);
+  no_ct->ct = anatomy::Volume{};
+  Renderer bare(no_ct);
+  Renderer r(R.ps.scene);
+  RenderSnapshot s = R.snapshot;
+  s.carm.pixels_u = 96;  // a size no frame had: nothing cached
+  s.carm.pixels_v = 80;
+  s.carm.primary_rad = -20 * kDeg;
+  FluoroSettings async = quiet();
+  async.background_async = true;
+  const Frame first = r.render_fluoro(s, async);
+  const Frame none = bare.render_fluoro(s, quiet());
+  EXPECT_EQ(first.rgba, none.rgba);
+  EXPECT_TRUE(r.background_pending());
+  for (int i = 0; i < 6000 && !r.background_ready(); ++i) usleep(10'000);
+  ASSERT_TRUE(r.background_ready());
+  const Frame ready = r.render_fluoro(s, async);
+  EXPECT_FALSE(r.background_pending());
+  const Frame sync = R.renderer->render_fluoro(s, quiet());
+  EXPECT_EQ(ready.rgba, sync.rgba);
+  EXPECT_NE(ready.rgba, none.rgba);
+  // Switching angles while a job runs: a later synchronous request still gives the right background.
+  s.carm.primary_rad = 10 * kDeg;
+  r.render_fluoro(s, async);
+  s.carm.primary_rad = 25 * kDeg;
+  const Frame after_switch = r.render_fluoro(s, quiet());
+  EXPECT_EQ(after_switch.rgba, R.renderer->render_fluoro(s, quiet()).rgba);
+  EXPECT_EQ(r.background_line_integral(s.carm, 20.0), ct_line_integrals(R.ps.scene->ct, s.carm, 20.0));
 }
 
 TEST(Fluoroscopy, SameSnapshotSamePixels) {

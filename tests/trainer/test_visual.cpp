@@ -1,0 +1,229 @@
+// The visual thread (trainer/visual.h): frames equal the renderer's own frames
+// of the published snapshot, rendering only on change (new snapshot, camera
+// command, key frame), the PNG and key-frame sinks, a clear error without EGL,
+// and an allocation-free publish on the haptic side.
+//
+// Waits poll the thread's counters with a generous bound (no timing is
+// asserted: the assertions are about what was rendered, not when).
+#include "trainer/visual.h"
+
+#include <gtest/gtest.h>
+
+#include <unistd.h>
+
+#include <filesystem>
+#include <functional>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "engine/error.h"
+#include "tests/render/render_fixtures.h"
+
+#include "tests/allocation_counter.h"
+
+using endo::test_support::heap_allocations;
+
+namespace endo::trainer {
+namespace {
+
+constexpr double kDeg = 3.14159265358979323846 / 180.0;
+
+bool wait_for(const std::function<bool()>& done, int max_ms = 60'000) {
+  for (int t = 0; t < max_ms; t += 5) {
+    if (done()) return true;
+    usleep(5'000);
+  }
+  return done();
+}
+
+struct World {
+  std::shared_ptr<const render::Scene> scene = render::testing::sphere_scene(Eigen::Vector3d::Zero(), 8e-3, 1e-3);
+  render::RenderSnapshot snapshot;
+  World() {
+    snapshot.wire_nodes = {{-6e-3, 0, 0}, {-2e-3, 0, 1e-3}, {2e-3, 0, 0}, {5e-3, 1e-3, 0}};
+    snapshot.radiopaque_tip_nodes = 1;
+    snapshot.contrast_on = true;
+    snapshot.frame_index = 9;
+    snapshot.carm.detector_width_m = 0.06;
+    snapshot.carm.detector_height_m = 0.045;
+    snapshot.contacts = {{{5e-3, 1e-3, 0}, {0, 0.3, 0}}};
+    snapshot.wall = {{3, Eigen::Vector3d(0, 0, 5e-4)}};
+  }
+};
+
+VisualParams small_params() {
+  VisualParams p;
+  p.rate_hz = 100.0;
+  p.width = 64;
+  p.height = 48;
+  p.camera.distance_m = 0.05;
+  p.fluoro_settings.photons_per_pixel = 500;
+  return p;
+}
+
+render::RenderSnapshot prototype_like(const render::RenderSnapshot& s) {
+  render::RenderSnapshot p;
+  p.wire_nodes.reserve(s.wire_nodes.size());
+  p.contacts.reserve(s.contacts.size());
+  p.wall.reserve(s.wall.size());
+  return p;
+}
+
+TEST(VisualThread, FramesAreTheRenderersFramesOfThePublishedSnapshot) {
+  World w;
+  VisualParams params = small_params();
+  VisualThread v(w.scene, prototype_like(w.snapshot), params);
+  ASSERT_TRUE(v.start()) << v.error();
+  EXPECT_NE(v.gl_renderer(), "");
+  EXPECT_EQ(v.latest_png(VisualView::Fluoro), nullptr);
+  v.write_snapshot() = w.snapshot;
+  v.publish();
+  ASSERT_TRUE(wait_for([&] { return v.stats().frames_rendered >= 1; })) << v.stats().last_error;
+  // The first frame starts the asynchronous background (none shown meanwhile: a new
+  // size); the tick after the worker is done renders again with it.
+  ASSERT_TRUE(wait_for([&] { return v.stats().frames_rendered >= 2; }));
+  const auto fluoro = v.latest_png(VisualView::Fluoro);
+  const auto view = v.latest_png(VisualView::View3d);
+  ASSERT_NE(fluoro, nullptr);
+  ASSERT_NE(view, nullptr);
+  // The same frames from a renderer of our own.
+  render::Renderer r(w.scene);
+  render::RenderSnapshot s = w.snapshot;
+  s.carm.pixels_u = params.width;
+  s.carm.pixels_v = params.height;
+  render::OrbitCamera cam = params.camera;
+  cam.width = params.width;
+  cam.height = params.height;
+  const render::Frame f = render::decode_png(*fluoro);
+  EXPECT_EQ(f.width, 64);
+  EXPECT_EQ(f.height, 48);
+  EXPECT_EQ(f.rgba, r.render_fluoro(s, params.fluoro_settings).rgba);
+  EXPECT_EQ(render::decode_png(*view).rgba, r.render_3d(s, cam, params.view3d_settings).rgba);
+  v.stop();
+  EXPECT_FALSE(v.running());
+  const VisualStats st = v.stats();
+  EXPECT_EQ(st.errors, 0u) << st.last_error;
+  EXPECT_EQ(st.snapshots_taken, 1u);
+  EXPECT_EQ(st.frames_rendered, 2u);  // the snapshot, then its background
+  EXPECT_EQ(st.render.count, st.frames_rendered);
+  EXPECT_EQ(st.ticks, st.frames_rendered + st.frames_skipped);
+}
+
+TEST(VisualThread, RendersOnlyWhenSomethingChanged) {
+  World w;
+  VisualParams params = small_params();
+  params.fluoro = false;  // the 3D view only: no background worker involved
+  std::mutex m;
+  std::vector<std::int64_t> keys;
+  params.on_key_frame = [&](VisualView view, std::int64_t id, const render::Frame& f) {
+    std::lock_guard<std::mutex> lock(m);
+    EXPECT_EQ(view, VisualView::View3d);
+    EXPECT_EQ(f.width, 64);
+    keys.push_back(id);
+  };
+  const std::string dir = ::testing::TempDir() + "/visual_pngs_" + std::to_string(getpid());
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  params.png_dir = dir;
+  VisualThread v(w.scene, prototype_like(w.snapshot), params);
+  ASSERT_TRUE(v.start()) << v.error();
+  // Nothing published: nothing rendered however many ticks pass.
+  ASSERT_TRUE(wait_for([&] { return v.stats().ticks >= 5; }));
+  EXPECT_EQ(v.stats().frames_rendered, 0u);
+  v.write_snapshot() = w.snapshot;
+  v.publish();
+  ASSERT_TRUE(wait_for([&] { return v.stats().frames_rendered == 1; }));
+  // No news for ten ticks: skipped, not rendered.
+  const std::uint64_t t0 = v.stats().ticks;
+  ASSERT_TRUE(wait_for([&] { return v.stats().ticks >= t0 + 10; }));
+  EXPECT_EQ(v.stats().frames_rendered, 1u);
+  const auto before = v.latest_png(VisualView::View3d);
+  // A camera command re-renders the same snapshot from the new angle.
+  ASSERT_TRUE(v.send(VisualCommand::orbit(90 * kDeg, 20 * kDeg)));
+  ASSERT_TRUE(wait_for([&] { return v.stats().frames_rendered == 2; }));
+  const auto after = v.latest_png(VisualView::View3d);
+  ASSERT_NE(after, nullptr);
+  EXPECT_NE(*before, *after);
+  render::Renderer r(w.scene);
+  render::OrbitCamera cam = params.camera;
+  cam.width = 64;
+  cam.height = 48;
+  cam.azimuth_rad = 90 * kDeg;
+  cam.elevation_rad = 20 * kDeg;
+  render::RenderSnapshot s = w.snapshot;
+  EXPECT_EQ(render::decode_png(*after).rgba, r.render_3d(s, cam, params.view3d_settings).rgba);
+  // A key frame request renders once more and reaches the callback with its id.
+  ASSERT_TRUE(v.send(VisualCommand::key_frame(77)));
+  ASSERT_TRUE(wait_for([&] { return v.stats().frames_rendered == 3; }));
+  // A new snapshot renders again.
+  v.write_snapshot() = w.snapshot;
+  v.write_snapshot().wire_nodes.back() += Eigen::Vector3d(0, 0, 1e-3);
+  v.publish();
+  ASSERT_TRUE(wait_for([&] { return v.stats().frames_rendered == 4; }));
+  v.stop();
+  {
+    std::lock_guard<std::mutex> lock(m);
+    EXPECT_EQ(keys, std::vector<std::int64_t>{77});
+  }
+  const VisualStats st = v.stats();
+  EXPECT_EQ(st.frames_rendered, 4u);
+  EXPECT_EQ(st.snapshots_taken, 2u);
+  EXPECT_EQ(st.ticks, st.frames_rendered + st.frames_skipped);
+  // One numbered PNG per rendered frame.
+  for (int i = 1; i <= 4; ++i) {
+    const std::string path = dir + "/view3d_00000" + std::to_string(i) + ".png";
+    ASSERT_TRUE(std::filesystem::exists(path)) << path;
+    EXPECT_EQ(render::read_png(path).width, 64);
+  }
+  EXPECT_FALSE(std::filesystem::exists(dir + "/view3d_000005.png"));
+  EXPECT_FALSE(std::filesystem::exists(dir + "/fluoro_000001.png"));
+  std::filesystem::remove_all(dir);
+}
+
+TEST(VisualThread, NoEglIsAClearErrorAndNoThread) {
+  World w;
+  VisualParams params = small_params();
+  params.context.platform = render::EglPlatform::Device;
+  params.context.device_index = 99;
+  VisualThread v(w.scene, prototype_like(w.snapshot), params);
+  EXPECT_FALSE(v.start());
+  EXPECT_FALSE(v.running());
+  EXPECT_NE(v.error().find("no rendering"), std::string::npos) << v.error();
+  EXPECT_NE(v.error().find("EGL"), std::string::npos) << v.error();
+  // The haptic side can keep publishing into it.
+  v.write_snapshot() = w.snapshot;
+  v.publish();
+  v.stop();
+}
+
+TEST(VisualThread, BadParamsAreRejected) {
+  World w;
+  VisualParams p = small_params();
+  p.rate_hz = 0;
+  EXPECT_THROW({ VisualThread t(w.scene, w.snapshot, p); }, InputError);
+  p = small_params();
+  p.width = 0;
+  EXPECT_THROW({ VisualThread t(w.scene, w.snapshot, p); }, InputError);
+  p = small_params();
+  p.png_dir = "/nonexistent/visual/dir";
+  EXPECT_THROW({ VisualThread t(w.scene, w.snapshot, p); }, InputError);
+  EXPECT_THROW({ VisualThread t(nullptr, w.snapshot, small_params()); }, InputError);
+}
+
+TEST(VisualThread, HapticSidePublishAllocatesNothing) {
+  World w;
+  VisualThread v(w.scene, w.snapshot, small_params());  // slots sized like the snapshot; not started
+  const long before = heap_allocations();
+  for (int i = 0; i < 1000; ++i) {
+    render::RenderSnapshot& s = v.write_snapshot();
+    s.wire_nodes = w.snapshot.wire_nodes;  // same size: capacity reused
+    s.wall = w.snapshot.wall;
+    s.frame_index = static_cast<std::uint64_t>(i);
+    v.publish();
+  }
+  EXPECT_EQ(heap_allocations() - before, 0);
+}
+
+}  // namespace
+}  // namespace endo::trainer

@@ -1,0 +1,200 @@
+#include "trainer/visual.h"
+
+#include <pthread.h>
+#include <sched.h>
+#include <sys/prctl.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <exception>
+#include <filesystem>
+#include <string_view>
+
+#include "engine/error.h"
+#include "engine/file_util.h"
+#include "haptics/loop.h"
+
+namespace endo::trainer {
+
+const char* visual_view_name(VisualView view) { return view == VisualView::Fluoro ? "fluoro" : "view3d"; }
+
+VisualThread::VisualThread(std::shared_ptr<const render::Scene> scene, const render::RenderSnapshot& prototype,
+                           VisualParams params)
+    : scene_(std::move(scene)), params_(std::move(params)), buffer_(prototype), local_(prototype) {
+  if (!scene_) throw InputError("VisualThread", "a null scene", "a render::Scene");
+  if (!(params_.rate_hz > 0.0 && params_.rate_hz <= 240.0))
+    throw InputError("VisualParams.rate_hz", std::to_string(params_.rate_hz), "a rate in (0, 240] Hz");
+  if (params_.width < 1 || params_.height < 1 || params_.width > 8192 || params_.height > 8192)
+    throw InputError("VisualParams.width/height", std::to_string(params_.width) + "x" + std::to_string(params_.height),
+                     "1..8192 pixels each");
+  if (!params_.png_dir.empty() && !std::filesystem::is_directory(params_.png_dir))
+    throw InputError("VisualParams.png_dir", params_.png_dir, "an existing directory");
+  params_.fluoro_settings.background_async = true;
+  camera_ = params_.camera;
+  camera_.width = params_.width;
+  camera_.height = params_.height;
+  key_frames_.reserve(64);
+}
+
+VisualThread::~VisualThread() { stop(); }
+
+bool VisualThread::start() {
+  if (thread_.joinable()) return started_.load() == 1;
+  started_.store(0);
+  running_.store(true, std::memory_order_release);
+  thread_ = std::thread([this] { run(); });
+  started_.wait(0, std::memory_order_acquire);
+  if (started_.load(std::memory_order_acquire) == 1) return true;
+  thread_.join();
+  running_.store(false, std::memory_order_release);
+  return false;
+}
+
+void VisualThread::stop() {
+  running_.store(false, std::memory_order_release);
+  if (thread_.joinable()) thread_.join();
+}
+
+std::string VisualThread::error() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return error_;
+}
+
+std::string VisualThread::gl_renderer() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return gl_renderer_;
+}
+
+std::shared_ptr<const std::vector<std::uint8_t>> VisualThread::latest_png(VisualView view) const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return latest_[static_cast<int>(view)];
+}
+
+VisualStats VisualThread::stats() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return stats_;
+}
+
+void VisualThread::run() noexcept {
+  // Pin first: llvmpipe's threads and the background worker inherit the affinity.
+  std::string setup_error;
+  if (params_.cpu >= 0) {
+    cpu_set_t one;
+    CPU_ZERO(&one);
+    CPU_SET(params_.cpu, &one);
+    if (const int rc = pthread_setaffinity_np(pthread_self(), sizeof one, &one); rc != 0)
+      setup_error = std::string("VisualThread: pinning to CPU ") + std::to_string(params_.cpu) + " refused: " +
+                    std::strerror(rc);
+  }
+  prctl(PR_SET_TIMERSLACK, 50'000UL, 0UL, 0UL, 0UL);  // 50 µs: a 30 Hz deadline needs no more
+  if (setup_error.empty()) {
+    try {
+      renderer_ = std::make_unique<render::Renderer>(scene_, params_.context);
+      std::lock_guard<std::mutex> lock(mutex_);
+      gl_renderer_ = renderer_->gl_renderer();
+    } catch (const std::exception& e) {
+      setup_error = std::string("VisualThread: no rendering (") + e.what() + ")";
+    }
+  }
+  if (!setup_error.empty()) {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      error_ = setup_error;
+    }
+    running_.store(false, std::memory_order_release);
+    started_.store(-1, std::memory_order_release);
+    started_.notify_all();
+    return;
+  }
+  started_.store(1, std::memory_order_release);
+  started_.notify_all();
+
+  const haptics::MonotonicClock clock(0);  // clock_nanosleep to the deadline, no spinning
+  const std::int64_t period = static_cast<std::int64_t>(std::llround(1e9 / params_.rate_hz));
+  std::int64_t deadline = clock.now_ns() + period;
+  bool camera_changed = true;
+  while (running_.load(std::memory_order_acquire)) {
+    clock.sleep_until(deadline);
+    const std::int64_t start = clock.now_ns();
+    bool late = false;
+    if (start - deadline > period) {
+      late = true;
+      deadline = start + period;  // re-anchor: skip the missed periods
+    } else {
+      deadline += period;
+    }
+    VisualCommand c;
+    while (mailbox_.try_pop(c)) {
+      if (c.kind == VisualCommand::Kind::Orbit) {
+        if (std::isfinite(c.azimuth_rad) && std::isfinite(c.elevation_rad)) {
+          camera_.azimuth_rad = c.azimuth_rad;
+          camera_.elevation_rad = c.elevation_rad;
+          if (c.distance_m > 0 && std::isfinite(c.distance_m)) camera_.distance_m = c.distance_m;
+          camera_changed = true;
+        }
+      } else if (key_frames_.size() < key_frames_.capacity()) {
+        key_frames_.push_back(c.id);
+      }
+    }
+    const bool fresh = buffer_.update();
+    const bool view_changed = camera_changed && params_.view3d;
+    if (fresh) have_snapshot_ = true;
+    // The asynchronous background of a new C-arm angle finished: show it.
+    const bool background_ready = params_.fluoro && renderer_->background_ready();
+    const bool render = have_snapshot_ && (fresh || view_changed || !key_frames_.empty() || background_ready);
+    std::string error;
+    if (render) {
+      try {
+        render_tick(fresh);
+        camera_changed = false;
+      } catch (const std::exception& e) {
+        error = e.what();
+      }
+    }
+    const std::int64_t end = clock.now_ns();
+    if (render) render_ns_.add(end - start);
+    std::lock_guard<std::mutex> lock(mutex_);
+    ++stats_.ticks;
+    if (late) ++stats_.late_ticks;
+    if (fresh) ++stats_.snapshots_taken;
+    if (render && error.empty()) ++stats_.frames_rendered;
+    if (!render) ++stats_.frames_skipped;
+    if (!error.empty()) {
+      ++stats_.errors;
+      stats_.last_error = error;
+    }
+    stats_.render = haptics::summarize(render_ns_);
+  }
+  renderer_.reset();  // the GL context goes with the thread that made it
+}
+
+void VisualThread::render_tick(bool fresh) {
+  if (fresh) local_ = buffer_.read_buffer();  // capacity reused: no allocation after the first
+  local_.carm.pixels_u = params_.width;
+  local_.carm.pixels_v = params_.height;
+  for (VisualView view : {VisualView::Fluoro, VisualView::View3d}) {
+    if (view == VisualView::Fluoro ? !params_.fluoro : !params_.view3d) continue;
+    const render::Frame frame = view == VisualView::Fluoro
+                                    ? renderer_->render_fluoro(local_, params_.fluoro_settings)
+                                    : renderer_->render_3d(local_, camera_, params_.view3d_settings);
+    std::shared_ptr<const std::vector<std::uint8_t>> png;
+    if (params_.keep_latest_png || !params_.png_dir.empty())
+      png = std::make_shared<const std::vector<std::uint8_t>>(render::encode_png(frame));
+    if (!params_.png_dir.empty()) {
+      char name[64];
+      std::snprintf(name, sizeof name, "/%s_%06d.png", visual_view_name(view), png_number_);
+      write_file_atomic(params_.png_dir + name, std::string_view(reinterpret_cast<const char*>(png->data()), png->size()));
+    }
+    if (params_.on_key_frame)
+      for (std::int64_t id : key_frames_) params_.on_key_frame(view, id, frame);
+    if (params_.keep_latest_png) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      latest_[static_cast<int>(view)] = std::move(png);
+    }
+  }
+  key_frames_.clear();
+  ++png_number_;
+}
+
+}  // namespace endo::trainer

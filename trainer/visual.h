@@ -1,0 +1,169 @@
+// The visual thread (issue 5, DESIGN.md "Threads and what they share"): renders
+// the latest snapshot the haptic thread publishes, at its own rate, and hands
+// the frames to its sinks. It never slows the haptic thread: the haptic side
+// only fills a slot of a triple buffer and publishes it (lock-free, no
+// allocation, never waits), the visual thread takes the newest complete one.
+//
+//   haptic thread:   fill_render_snapshot(model, state, out, extras, v.write_snapshot());
+//                    v.publish();                       (every step, or every few)
+//   session/UI:      v.start(); v.send(command); v.latest_png(view); v.stop();
+//
+// Loop (in its own thread, which owns the GL context and the Renderer): sleep
+// to the next absolute deadline (clock_nanosleep TIMER_ABSTIME, period
+// 1/rate_hz; a tick that starts more than a period late re-anchors, it never
+// bursts to catch up), drain the command mailbox, take the newest snapshot,
+// and render the enabled views only when something changed: a new snapshot, a
+// camera command, a key-frame request, or an asynchronous fluoroscopy
+// background (a new C-arm angle) that just became ready. Otherwise the tick is
+// counted as skipped. A C-arm angle change never stalls the loop: the
+// background is computed on a worker (FluoroSettings::background_async is
+// forced on) and the previous background is shown meanwhile.
+//
+// CPU: Mesa llvmpipe is limited to ContextParams::llvmpipe_threads (1) and,
+// with `cpu` ≥ 0, the visual thread pins itself to that CPU before creating
+// the context, so llvmpipe's rasteriser thread and the background worker
+// (created by it) inherit the pinning and stay off the haptic core.
+//
+// Sinks (each frame rendered, per view): numbered PNG files in png_dir
+// (fluoro_000001.png, view3d_000001.png, …, written atomically), the latest
+// frame encoded as PNG in memory (latest_png, for streaming), and key frames:
+// send(VisualCommand::key_frame(id)) passes the next frame of each view to
+// on_key_frame(view, id, frame) (called in the visual thread).
+//
+// The C-arm command, contrast and fluoroscopy time travel in the snapshot
+// (SnapshotExtras); the orbit camera and key-frame requests through the
+// mailbox. The fluoroscopy image size is the params' width × height (it
+// overrides the snapshot's carm.pixels_u/v).
+//
+// No EGL (no Mesa, no device): start() returns false and error() holds the
+// RenderError text; the session can run without video.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "engine/render/render.h"
+#include "haptics/exchange.h"
+#include "haptics/histogram.h"
+
+namespace endo::trainer {
+
+enum class VisualView : std::uint8_t { Fluoro = 0, View3d = 1 };
+const char* visual_view_name(VisualView view);  // "fluoro", "view3d"
+
+// A command to the visual thread (trivially copyable, for the SPSC mailbox).
+struct VisualCommand {
+  enum class Kind : std::uint8_t { Orbit, KeyFrame };
+  Kind kind = Kind::Orbit;
+  double azimuth_rad = 0.0;    // Orbit: the camera's new absolute angles and distance
+  double elevation_rad = 0.0;
+  double distance_m = 0.0;     // ≤ 0 keeps the current distance
+  std::int64_t id = 0;         // KeyFrame: passed to on_key_frame
+
+  static VisualCommand orbit(double azimuth_rad, double elevation_rad, double distance_m = 0.0) {
+    VisualCommand c;
+    c.kind = Kind::Orbit;
+    c.azimuth_rad = azimuth_rad;
+    c.elevation_rad = elevation_rad;
+    c.distance_m = distance_m;
+    return c;
+  }
+  static VisualCommand key_frame(std::int64_t id) {
+    VisualCommand c;
+    c.kind = Kind::KeyFrame;
+    c.id = id;
+    return c;
+  }
+};
+
+struct VisualParams {
+  double rate_hz = 30.0;                 // (0, 240]
+  bool fluoro = true;                    // render the synthetic fluoroscopy
+  bool view3d = true;                    // render the 3D view
+  int width = 1024;                      // both views, pixels
+  int height = 768;
+  render::FluoroSettings fluoro_settings;
+  render::View3dSettings view3d_settings;
+  render::OrbitCamera camera;            // initial camera (its width/height are replaced)
+  render::ContextParams context;         // llvmpipe_threads 1 by default
+  int cpu = -1;                          // ≥ 0: pin the visual thread (and llvmpipe's) to this CPU
+  std::string png_dir;                   // non-empty: every frame as numbered PNG files there
+  bool keep_latest_png = true;           // encode each frame for latest_png()
+  std::function<void(VisualView, std::int64_t id, const render::Frame&)> on_key_frame;
+};
+
+struct VisualStats {
+  std::uint64_t ticks = 0;            // loop periods run
+  std::uint64_t frames_rendered = 0;  // ticks that rendered (all enabled views)
+  std::uint64_t frames_skipped = 0;   // ticks with nothing new to render
+  std::uint64_t late_ticks = 0;       // ticks that started more than a period late (re-anchored)
+  std::uint64_t errors = 0;           // frames that threw (last_error holds the text)
+  std::uint64_t snapshots_taken = 0;  // new snapshots taken from the triple buffer
+  haptics::TimingSummary render;      // per rendered tick, all views and sinks (ns)
+  std::string last_error;
+};
+
+class VisualThread {
+ public:
+  // `prototype` sizes the triple buffer's three slots (prepare_render_snapshot).
+  // Throws endo::InputError for a null scene or bad params (rate, size).
+  VisualThread(std::shared_ptr<const render::Scene> scene, const render::RenderSnapshot& prototype,
+               VisualParams params);
+  ~VisualThread();  // stop()
+  VisualThread(const VisualThread&) = delete;
+  VisualThread& operator=(const VisualThread&) = delete;
+
+  // Haptic side (one thread): fill the slot, then publish it. Lock-free and
+  // allocation-free (given a prepared prototype), never waits.
+  render::RenderSnapshot& write_snapshot() noexcept { return buffer_.write_buffer(); }
+  void publish() noexcept { buffer_.publish(); }
+
+  // Control side (one thread). start() returns once the thread has its GL
+  // context and renderer (true), or failed to get them (false, error()).
+  bool start();
+  void stop();  // ends the loop after its current tick and joins
+  bool running() const noexcept { return running_.load(std::memory_order_acquire); }
+  std::string error() const;
+  // Into the mailbox (one producer thread); false when it is full.
+  bool send(const VisualCommand& command) noexcept { return mailbox_.try_push(command); }
+
+  // Any thread.
+  std::shared_ptr<const std::vector<std::uint8_t>> latest_png(VisualView view) const;  // nullptr: none yet
+  VisualStats stats() const;
+  std::string gl_renderer() const;  // "" before start()
+
+ private:
+  void run() noexcept;
+  void render_tick(bool fresh);
+
+  std::shared_ptr<const render::Scene> scene_;
+  VisualParams params_;
+  haptics::TripleBuffer<render::RenderSnapshot> buffer_;
+  haptics::Mailbox<VisualCommand, 64> mailbox_;
+  std::thread thread_;
+  std::atomic<bool> running_{false};
+  std::atomic<int> started_{0};  // 0 pending, 1 ready, −1 failed
+
+  // Visual thread only.
+  std::unique_ptr<render::Renderer> renderer_;
+  render::RenderSnapshot local_;
+  render::OrbitCamera camera_;
+  std::vector<std::int64_t> key_frames_;
+  bool have_snapshot_ = false;
+  int png_number_ = 1;
+  haptics::TimingHistogram render_ns_;
+
+  mutable std::mutex mutex_;  // guards what other threads read
+  std::string error_;
+  std::string gl_renderer_;
+  std::shared_ptr<const std::vector<std::uint8_t>> latest_[2];
+  VisualStats stats_;
+};
+
+}  // namespace endo::trainer
