@@ -95,9 +95,12 @@ uint pcg(uint v) {  // PCG-RXS-M-XS 32-bit hash (O'Neill 2014; Jarzynski & Olano
 void main() {
   ivec2 frag_px = ivec2(gl_FragCoord.xy);
   int top_row = height - 1 - frag_px.y;
-  float L = texelFetch(background, ivec2(frag_px.x, top_row), 0).r
-          + contrast_mu * max(texelFetch(thickness, frag_px, 0).r, 0.0)
-          + texelFetch(wire, frag_px, 0).r;
+  // texture() at the texel centres with NEAREST filtering reads exactly the
+  // texel; on llvmpipe it costs about half of texelFetch.
+  vec2 uv = (vec2(frag_px) + 0.5) / vec2(textureSize(wire, 0));
+  float L = texture(background, vec2(uv.x, (float(top_row) + 0.5) / float(height))).r
+          + texture(wire, uv).r;
+  if (contrast_mu > 0.0) L += contrast_mu * max(texture(thickness, uv).r, 0.0);
   if (photons > 0.0) {
     uint h1 = pcg(uint(frag_px.x) ^ pcg(uint(top_row) ^ seed.x));
     uint h2 = pcg(h1 ^ seed.y);
@@ -112,31 +115,31 @@ void main() {
   color = vec4(grey, grey, grey, 1.0);
 })";
 
+// Two-sided Lambert + Blinn–Phong headlight (Blinn 1977), evaluated per vertex
+// (Gouraud 1971): the lumen's triangles are 1–2 pixels at the usual zoom, so
+// per-fragment lighting would look the same and cost a normalisation and a pow
+// per fragment on llvmpipe.
 const char* kLitVs = R"(#version 450 core
 layout(location = 0) in vec3 position;
 layout(location = 1) in vec3 normal;
 layout(location = 2) in vec4 color;
 uniform mat4 mvp;
-out vec3 v_normal;
-out vec3 v_world;
-out vec4 v_color;
-void main() { v_normal = normal; v_world = position; v_color = color; gl_Position = mvp * vec4(position, 1.0); })";
-
-// Two-sided Lambert + Blinn–Phong headlight (Blinn 1977).
-const char* kLitFs = R"(#version 450 core
-in vec3 v_normal;
-in vec3 v_world;
-in vec4 v_color;
 uniform vec3 eye;
 uniform float alpha_scale;
-layout(location = 0) out vec4 color;
+out vec4 v_color;
 void main() {
-  vec3 n = normalize(v_normal);
-  vec3 l = normalize(eye - v_world);
+  vec3 n = normalize(normal);
+  vec3 l = normalize(eye - position);
   float diffuse = abs(dot(n, l));
   float spec = pow(diffuse, 40.0) * 0.25;
-  color = vec4(v_color.rgb * (0.3 + 0.7 * diffuse) + vec3(spec), v_color.a * alpha_scale);
+  v_color = vec4(color.rgb * (0.3 + 0.7 * diffuse) + vec3(spec), color.a * alpha_scale);
+  gl_Position = mvp * vec4(position, 1.0);
 })";
+
+const char* kLitFs = R"(#version 450 core
+in vec4 v_color;
+layout(location = 0) out vec4 color;
+void main() { color = v_color; })";
 
 GLuint compile(GLenum type, const char* source) {
   GLuint s = glCreateShader(type);
@@ -217,14 +220,14 @@ Frame read_rgba(int w, int h) {
   Frame f;
   f.width = w;
   f.height = h;
-  std::vector<std::uint8_t> gl_rows(static_cast<std::size_t>(w) * static_cast<std::size_t>(h) * 4);
+  f.rgba.resize(static_cast<std::size_t>(w) * static_cast<std::size_t>(h) * 4);
   glPixelStorei(GL_PACK_ALIGNMENT, 1);
-  glReadPixels(0, 0, w, h, GL_RGBA, GL_UNSIGNED_BYTE, gl_rows.data());
-  f.rgba.resize(gl_rows.size());
+  glReadPixels(0, 0, w, h, GL_RGBA, GL_UNSIGNED_BYTE, f.rgba.data());
   const std::size_t stride = static_cast<std::size_t>(w) * 4;
-  for (int y = 0; y < h; ++y)
-    std::copy_n(gl_rows.data() + static_cast<std::size_t>(h - 1 - y) * stride, stride,
-                f.rgba.data() + static_cast<std::size_t>(y) * stride);
+  for (int y = 0; y < h / 2; ++y)  // GL rows are bottom-up: flip in place
+    std::swap_ranges(f.rgba.data() + static_cast<std::size_t>(y) * stride,
+                     f.rgba.data() + static_cast<std::size_t>(y + 1) * stride,
+                     f.rgba.data() + static_cast<std::size_t>(h - 1 - y) * stride);
   return f;
 }
 
@@ -623,17 +626,21 @@ struct Renderer::Impl {
             (nodes[n] - nodes[last]).norm() < 0.25 * halo)
           continue;
         last = n;
-        const int reach = static_cast<int>(std::ceil(halo / grid.cell));
-        const auto c = grid.cell_of(nodes[n]);
-        for (int k = std::max(0, c[2] - reach); k <= std::min(grid.dims[2] - 1, c[2] + reach); ++k)
-          for (int j = std::max(0, c[1] - reach); j <= std::min(grid.dims[1] - 1, c[1] + reach); ++j)
-            for (int i = std::max(0, c[0] - reach); i <= std::min(grid.dims[0] - 1, c[0] + reach); ++i) {
+        // The cells the ball of radius `halo` around the node overlaps.
+        const auto c0 = grid.cell_of(nodes[n] - Vec3::Constant(halo));
+        const auto c1 = grid.cell_of(nodes[n] + Vec3::Constant(halo));
+        const double halo2 = halo * halo;
+        for (int k = c0[2]; k <= c1[2]; ++k)
+          for (int j = c0[1]; j <= c1[1]; ++j)
+            for (int i = c0[0]; i <= c1[0]; ++i) {
               const int cell = grid.index(i, j, k);
               for (int e = grid.begin[static_cast<std::size_t>(cell)]; e < grid.begin[static_cast<std::size_t>(cell) + 1]; ++e) {
                 const int v = grid.ids[static_cast<std::size_t>(e)];
                 const std::size_t vi = static_cast<std::size_t>(v);
-                const float d = static_cast<float>((scene->lumen.vertices[vi] - nodes[n]).norm());
-                if (!(d < halo) || !(d < halo_distance[vi])) continue;
+                const double d2 = (scene->lumen.vertices[vi] - nodes[n]).squaredNorm();
+                if (!(d2 < halo2)) continue;
+                const float d = static_cast<float>(std::sqrt(d2));
+                if (!(d < halo_distance[vi])) continue;
                 if (halo_distance[vi] == std::numeric_limits<float>::infinity()) tinted.push_back(v);
                 halo_distance[vi] = d;
                 const float q = d / static_cast<float>(halo), w = 1.0f - q * q;  // fade to the wall colour
@@ -984,7 +991,9 @@ Frame Renderer::render_fluoro(const RenderSnapshot& s, const FluoroSettings& fs)
   m.context.make_current();
   m.ensure_background(s.carm, fs.mu_water_per_m, fs.background_async);
   m.upload_wall(s);
-  m.thickness_pass(s.carm);
+  const double level = s.contrast_on ? std::clamp(s.contrast_level, 0.0, 1.0) : 0.0;
+  const bool contrast = level * fs.mu_contrast_per_m > 0.0;
+  if (contrast) m.thickness_pass(s.carm);  // without contrast the vessel does not show: skip its pass
   m.wire_pass(s, fs);
   const int W = s.carm.pixels_u, H = s.carm.pixels_v;
   m.fluoro_rt.ensure(W, H, GL_RGBA8, false);
@@ -994,12 +1003,12 @@ Frame Renderer::render_fluoro(const RenderSnapshot& s, const FluoroSettings& fs)
   glDisable(GL_DEPTH_TEST);
   glUseProgram(m.composite_prog);
   glBindTextureUnit(0, m.background_tex);
+  m.thickness_rt.ensure(W, H, GL_R32F, false);  // bound even when skipped (the shader does not read it then)
   glBindTextureUnit(1, m.thickness_rt.tex);
   glBindTextureUnit(2, m.wire_rt.tex);
   glUniform1i(uniform(m.composite_prog, "background"), 0);
   glUniform1i(uniform(m.composite_prog, "thickness"), 1);
   glUniform1i(uniform(m.composite_prog, "wire"), 2);
-  const double level = s.contrast_on ? std::clamp(s.contrast_level, 0.0, 1.0) : 0.0;
   glUniform1f(uniform(m.composite_prog, "contrast_mu"), static_cast<float>(level * fs.mu_contrast_per_m));
   glUniform1f(uniform(m.composite_prog, "photons"), static_cast<float>(std::max(0.0, fs.photons_per_pixel)));
   const std::uint64_t seed = splitmix64(fs.noise_seed ^ splitmix64(s.frame_index));

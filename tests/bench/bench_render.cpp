@@ -8,6 +8,9 @@
 // ENDO_BENCH_RENDER_DIR=<dir> also writes one frame of each view there.
 #include <benchmark/benchmark.h>
 
+#include <time.h>
+
+#include <cmath>
 #include <cstdlib>
 #include <memory>
 #include <string>
@@ -21,6 +24,14 @@ namespace {
 using namespace endo::render;
 
 constexpr double kDeg = 3.14159265358979323846 / 180.0;
+
+// CPU time of the whole process (this thread, llvmpipe's rasteriser and any
+// worker), s: per frame it is what one core must supply, whatever the load.
+double process_cpu_s() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
 
 struct World {
   testing::PhantomScene ps;
@@ -97,13 +108,16 @@ World& world() {
 void BM_Fluoroscopy1024x768(benchmark::State& state) {
   World& w = world();
   FluoroSettings fs;
+  if (state.range(0) == 0) fs.photons_per_pixel = 0;  // no quantum noise: what the noise costs
   w.renderer->render_fluoro(w.snapshot, fs);  // background cached
   RenderSnapshot s = w.snapshot;
+  const double cpu0 = process_cpu_s();
   for (auto _ : state) {
     ++s.frame_index;
     Frame f = w.renderer->render_fluoro(s, fs);
     benchmark::DoNotOptimize(f.rgba.data());
   }
+  state.counters["cpu_ms_per_frame"] = 1e3 * (process_cpu_s() - cpu0) / static_cast<double>(state.iterations());
   state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
   state.counters["facets"] = static_cast<double>(w.ps.scene->lumen.facets.size());
 }
@@ -112,11 +126,18 @@ void BM_View3d1024x768(benchmark::State& state) {
   World& w = world();
   View3dSettings vs;
   OrbitCamera cam = w.camera;
+  RenderSnapshot s = w.snapshot;
+  const double cpu0 = process_cpu_s();
   for (auto _ : state) {
+    // A live wire: the nodes move every frame (a 0.1 mm wobble), so the grade halo is repainted.
     cam.azimuth_rad += 0.01;
-    Frame f = w.renderer->render_3d(w.snapshot, cam, vs);
+    ++s.frame_index;
+    for (std::size_t i = 0; i < s.wire_nodes.size(); ++i)
+      s.wire_nodes[i] = w.snapshot.wire_nodes[i] + Eigen::Vector3d(0, 0, 1e-4 * std::sin(0.1 * static_cast<double>(s.frame_index + i)));
+    Frame f = w.renderer->render_3d(s, cam, vs);
     benchmark::DoNotOptimize(f.rgba.data());
   }
+  state.counters["cpu_ms_per_frame"] = 1e3 * (process_cpu_s() - cpu0) / static_cast<double>(state.iterations());
   state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
   state.counters["facets"] = static_cast<double>(w.ps.scene->lumen.facets.size());
 }
@@ -146,7 +167,7 @@ void BM_FluoroBackground1024x768(benchmark::State& state) {
 
 // Real time: llvmpipe rasterises in its own thread, so the calling thread's CPU time
 // undercounts the frame.
-BENCHMARK(BM_Fluoroscopy1024x768)->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
+BENCHMARK(BM_Fluoroscopy1024x768)->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
 BENCHMARK(BM_View3d1024x768)->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
 BENCHMARK(BM_EncodePng1024x768)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_FluoroBackground1024x768)->Unit(benchmark::kMillisecond)->Iterations(2);
