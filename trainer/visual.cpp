@@ -28,6 +28,8 @@ VisualThread::VisualThread(std::shared_ptr<const render::Scene> scene, const ren
   if (params_.width < 1 || params_.height < 1 || params_.width > 8192 || params_.height > 8192)
     throw InputError("VisualParams.width/height", std::to_string(params_.width) + "x" + std::to_string(params_.height),
                      "1..8192 pixels each");
+  if (!params_.fluoro && !params_.view3d)
+    throw InputError("VisualParams.fluoro/view3d", "both views off", "at least one view to render");
   if (!params_.png_dir.empty() && !std::filesystem::is_directory(params_.png_dir))
     throw InputError("VisualParams.png_dir", params_.png_dir, "an existing directory");
   params_.fluoro_settings.background_async = true;

@@ -4,7 +4,9 @@
 // only fills a slot of a triple buffer and publishes it (lock-free, no
 // allocation, never waits), the visual thread takes the newest complete one.
 //
-//   haptic thread:   fill_render_snapshot(model, state, out, extras, v.write_snapshot());
+//   setup:           render::RenderSnapshot proto; prepare_render_snapshot(model, proto);
+//                    VisualThread v(scene, proto, params);   (scene: make_model_scene(model, …))
+//   haptic thread:   fill_render_snapshot(model, state, output, extras, v.write_snapshot());
 //                    v.publish();                       (every step, or every few)
 //   session/UI:      v.start(); v.send(command); v.latest_png(view); v.stop();
 //
@@ -112,7 +114,8 @@ struct VisualStats {
 class VisualThread {
  public:
   // `prototype` sizes the triple buffer's three slots (prepare_render_snapshot).
-  // Throws endo::InputError for a null scene or bad params (rate, size).
+  // Throws endo::InputError for a null scene or bad params (rate, size, no
+  // view enabled, a png_dir that is not a directory).
   VisualThread(std::shared_ptr<const render::Scene> scene, const render::RenderSnapshot& prototype,
                VisualParams params);
   ~VisualThread();  // stop()

@@ -14,6 +14,7 @@
 #include <cstdlib>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "engine/file_util.h"
 #include "engine/render/render.h"
@@ -31,6 +32,19 @@ double process_cpu_s() {
   timespec ts{};
   clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+// The wire up the right iliac and the aorta into the left renal artery,
+// `into_renal` (m) along it: every `stride`-th truth centerline point.
+std::vector<Eigen::Vector3d> wire_into_left_renal(const endo::anatomy::Phantom& ph, double into_renal, int stride = 4) {
+  const auto& br = ph.truth_centerline.branches;
+  std::vector<Eigen::Vector3d> nodes;
+  for (std::size_t i = 0; i < br[0].points.size(); i += static_cast<std::size_t>(stride)) nodes.push_back(br[0].points[i].position);
+  const std::size_t ostium = static_cast<std::size_t>(br[4].parent_point);
+  for (std::size_t i = 0; i <= ostium; i += static_cast<std::size_t>(stride)) nodes.push_back(br[1].points[i].position);
+  for (std::size_t i = 0; i < br[4].points.size() && br[4].points[i].arclength <= into_renal; i += static_cast<std::size_t>(stride))
+    nodes.push_back(br[4].points[i].position);
+  return nodes;
 }
 
 struct World {
@@ -101,6 +115,45 @@ World& world() {
     cam.target = d.wire_nodes.back();
     cam.distance_m = 0.12;
     docs.write(w->renderer->render_3d(d, cam, View3dSettings{}));
+    // The wire in the left renal artery: fluoroscopy with contrast at the renal level
+    // (AP, the image centred on the tip), and a 3D close-up with two contacts and a
+    // prescribed dent (2 mm into the inferior wall along the rest normal, Gaussian
+    // over 3 mm: an illustration of the lit deformed wall, not a simulated load).
+    RenderSnapshot r = s;
+    r.wire_nodes = wire_into_left_renal(w->ps.phantom, 0.035);
+    r.radiopaque_tip_nodes = 5;
+    r.tip_grade = endo::anatomy::Grade::Safe;
+    r.carm.primary_rad = 0.0;
+    r.carm.secondary_rad = 0.0;
+    r.carm.pixels_u = 512;
+    r.carm.pixels_v = 384;
+    r.carm.detector_width_m = 0.20;
+    r.carm.detector_height_m = 0.15;
+    r.carm.isocenter = r.wire_nodes.back();
+    r.target_radius_m = 0.0;
+    const auto& lumen = w->ps.scene->lumen;
+    const Eigen::Vector3d dent_at = r.wire_nodes[r.wire_nodes.size() - 3] - Eigen::Vector3d(0, 0, 0.02);  // the inferior wall
+    std::size_t nearest = 0;
+    for (std::size_t i = 0; i < lumen.vertices.size(); ++i)
+      if ((lumen.vertices[i] - dent_at).squaredNorm() < (lumen.vertices[nearest] - dent_at).squaredNorm()) nearest = i;
+    const Eigen::Vector3d wall_point = lumen.vertices[nearest];
+    r.wall.clear();
+    for (std::size_t i = 0; i < lumen.vertices.size(); ++i) {
+      const double q = (lumen.vertices[i] - wall_point).norm() / 3e-3;
+      if (q < 3.0)
+        r.wall.push_back({static_cast<int>(i), w->ps.scene->lumen_normals[i] * (2e-3 * std::exp(-q * q))});
+    }
+    r.contacts = {{wall_point, -0.35 * w->ps.scene->lumen_normals[nearest]},
+                  {r.wire_nodes.back(), Eigen::Vector3d(0.0, -0.1, -0.15)}};
+    r.feedback_force_n = 0.21;
+    PngSequenceSink renal(dir, "renal_");
+    renal.write(w->renderer->render_fluoro(r, FluoroSettings{}));
+    OrbitCamera close = cam;
+    close.target = wall_point;
+    close.azimuth_rad = 0.0;
+    close.elevation_rad = 10 * kDeg;
+    close.distance_m = 0.04;
+    renal.write(w->renderer->render_3d(r, close, View3dSettings{}));
   }
   return *w;
 }

@@ -206,6 +206,9 @@ TEST(VisualThread, BadParamsAreRejected) {
   p.width = 0;
   EXPECT_THROW({ VisualThread t(w.scene, w.snapshot, p); }, InputError);
   p = small_params();
+  p.fluoro = p.view3d = false;
+  EXPECT_THROW({ VisualThread t(w.scene, w.snapshot, p); }, InputError);
+  p = small_params();
   p.png_dir = "/nonexistent/visual/dir";
   EXPECT_THROW({ VisualThread t(w.scene, w.snapshot, p); }, InputError);
   EXPECT_THROW({ VisualThread t(nullptr, w.snapshot, small_params()); }, InputError);
