@@ -459,6 +459,13 @@ void check_snapshot(const RenderSnapshot& s, std::size_t vertex_count) {
 
 // ---------------------------------------------------------------------------
 
+bool same_wall(const std::vector<WallDisplacement>& a, const std::vector<WallDisplacement>& b) {
+  if (a.size() != b.size()) return false;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (a[i].vertex != b[i].vertex || a[i].displacement != b[i].displacement) return false;
+  return true;
+}
+
 struct Renderer::Impl {
   std::shared_ptr<const Scene> scene;
   GlContext context;
@@ -474,6 +481,13 @@ struct Renderer::Impl {
   std::vector<int> displaced;      // vertices moved in the current upload
   std::vector<int> renormalled;    // their 1-ring, normals recomputed in the current upload
   std::vector<int> changed, normal_changed;  // scratch: vertices to upload
+  std::vector<WallDisplacement> uploaded_wall;  // the wall the lumen buffers show
+  std::uint64_t wall_version = 0;               // incremented by every upload that changed them
+  Eigen::AlignedBox3d dirty;                    // world box of the facets changed since the chord layer was drawn
+  // The vessel chord layer in thickness_rt: valid for this geometry and wall version.
+  bool thickness_valid = false;
+  CArm thickness_carm;
+  std::uint64_t thickness_wall_version = 0;
   VertexGrid grid;
   std::vector<float> colors, halo_distance;  // per vertex: RGBA, distance to the nearest node (inf: none)
   std::vector<int> tinted;                   // vertices coloured by the halo in the current upload
@@ -504,6 +518,11 @@ struct Renderer::Impl {
   // position and normal back. Only the changed vertices are uploaded, in runs.
   void upload_wall(const RenderSnapshot& snap) {
     check_snapshot(snap, scene->lumen.vertices.size());
+    if (same_wall(snap.wall, uploaded_wall)) return;  // the buffers hold this wall already
+    uploaded_wall = snap.wall;
+    ++wall_version;
+    // Dirty box (world): the facets around the previous dent, at their previous positions...
+    for (int v : renormalled) dirty.extend(position(v).cast<double>());
     changed.clear();
     for (int v : displaced) {  // back to rest
       const std::size_t i = static_cast<std::size_t>(v);
@@ -551,6 +570,8 @@ struct Renderer::Impl {
       const Eigen::Vector3f n = deformed_normal(v);
       for (int k = 0; k < 3; ++k) normals[3 * static_cast<std::size_t>(v) + static_cast<std::size_t>(k)] = n[k];
     }
+    // ... and around the new dent, at the new positions.
+    for (int v : renormalled) dirty.extend(position(v).cast<double>());
     upload_runs(lumen_pos, positions, 3, changed);
     upload_runs(lumen_normal, normals, 3, normal_changed);
     for (int v : changed) mark[static_cast<std::size_t>(v)] &= static_cast<std::uint8_t>(~kPositionChanged);
@@ -747,11 +768,34 @@ struct Renderer::Impl {
   }
 
   // Renders t_vessel into thickness_rt (bound on return).
-  void thickness_pass(const CArm& carm) {
+  // With `region` (a world box), only the pixels its projection covers (plus a
+  // 2-pixel margin) are cleared and redrawn (scissor); a box reaching behind the
+  // source redraws everything.
+  void thickness_pass(const CArm& carm, const Eigen::AlignedBox3d* region = nullptr) {
     const int W = carm.pixels_u, H = carm.pixels_v;
     thickness_rt.ensure(W, H, GL_R32F, false);
     glBindFramebuffer(GL_FRAMEBUFFER, thickness_rt.fbo);
     glViewport(0, 0, W, H);
+    bool scissor = false;
+    if (region) {
+      Eigen::AlignedBox2d px;
+      bool in_front = true;
+      for (int c = 0; c < 8 && in_front; ++c) {
+        const auto p = project_to_pixel(carm, region->corner(static_cast<Eigen::AlignedBox3d::CornerType>(c)));
+        if (p) px.extend(*p); else in_front = false;
+      }
+      if (in_front) {
+        // Pixel (col, row) has its centre at (col, row), row 0 at the top; GL rows are bottom-up.
+        const int x0 = std::max(0, static_cast<int>(std::floor(px.min().x())) - 2);
+        const int x1 = std::min(W - 1, static_cast<int>(std::ceil(px.max().x())) + 2);
+        const int r0 = std::max(0, static_cast<int>(std::floor(px.min().y())) - 2);
+        const int r1 = std::min(H - 1, static_cast<int>(std::ceil(px.max().y())) + 2);
+        if (x1 < x0 || r1 < r0) return;  // the change projects off the image
+        glEnable(GL_SCISSOR_TEST);
+        glScissor(x0, H - 1 - r1, x1 - x0 + 1, r1 - r0 + 1);
+        scissor = true;
+      }
+    }
     const float zero[4] = {0, 0, 0, 0};
     glClearBufferfv(GL_COLOR, 0, zero);
     glDisable(GL_DEPTH_TEST);
@@ -773,6 +817,7 @@ struct Renderer::Impl {
     glDrawElements(GL_TRIANGLES, static_cast<GLsizei>(scene->lumen.facets.size() * 3), GL_UNSIGNED_INT, nullptr);
     glFrontFace(GL_CCW);
     glDisable(GL_BLEND);
+    if (scissor) glDisable(GL_SCISSOR_TEST);
   }
 
   void wire_pass(const RenderSnapshot& s, const FluoroSettings& fs) {
@@ -966,6 +1011,10 @@ std::vector<float> Renderer::vessel_thickness(const RenderSnapshot& snapshot) {
   m.context.make_current();
   m.upload_wall(snapshot);
   m.thickness_pass(snapshot.carm);
+  m.dirty.setEmpty();
+  m.thickness_valid = true;
+  m.thickness_carm = snapshot.carm;
+  m.thickness_wall_version = m.wall_version;
   const int W = snapshot.carm.pixels_u, H = snapshot.carm.pixels_v;
   std::vector<float> gl_rows(static_cast<std::size_t>(W) * static_cast<std::size_t>(H)), out(gl_rows.size());
   glPixelStorei(GL_PACK_ALIGNMENT, 1);
@@ -993,7 +1042,21 @@ Frame Renderer::render_fluoro(const RenderSnapshot& s, const FluoroSettings& fs)
   m.upload_wall(s);
   const double level = s.contrast_on ? std::clamp(s.contrast_level, 0.0, 1.0) : 0.0;
   const bool contrast = level * fs.mu_contrast_per_m > 0.0;
-  if (contrast) m.thickness_pass(s.carm);  // without contrast the vessel does not show: skip its pass
+  // Without contrast the vessel does not show: no pass. With contrast the chord
+  // layer is redrawn only when the wall or the geometry changed since it was drawn.
+  // When only the wall moved, only the pixels the changed facets project to
+  // (before and after) are redrawn: the rest of the layer is still exact.
+  if (contrast && !(m.thickness_valid && m.thickness_wall_version == m.wall_version &&
+                    same_projection(m.thickness_carm, s.carm))) {
+    if (m.thickness_valid && same_projection(m.thickness_carm, s.carm) && !m.dirty.isEmpty())
+      m.thickness_pass(s.carm, &m.dirty);
+    else
+      m.thickness_pass(s.carm);
+    m.thickness_valid = true;
+    m.thickness_carm = s.carm;
+    m.thickness_wall_version = m.wall_version;
+    m.dirty.setEmpty();
+  }
   m.wire_pass(s, fs);
   const int W = s.carm.pixels_u, H = s.carm.pixels_v;
   m.fluoro_rt.ensure(W, H, GL_RGBA8, false);

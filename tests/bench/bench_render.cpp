@@ -82,8 +82,17 @@ World& world() {
   s.target = w->ps.phantom.targets[0].second;
   s.target_radius_m = 4e-3;
   s.contacts = {{s.wire_nodes.back(), Eigen::Vector3d(0.0, 0.5, 0.1)}};
-  for (int i = 0; i < 200; ++i)  // a dent of 200 wall vertices, re-uploaded every frame
-    s.wall.push_back({i * 37 % static_cast<int>(w->ps.scene->lumen.vertices.size()), Eigen::Vector3d(0, 0, 0.5e-3)});
+  {  // A dent in the aortic wall in the middle of the image: 0.5 mm along the normal, Gaussian over 2 mm.
+    const auto& lumen = w->ps.scene->lumen;
+    const Eigen::Vector3d at = s.wire_nodes[s.wire_nodes.size() * 3 / 5];
+    std::size_t c = 0;
+    for (std::size_t i = 0; i < lumen.vertices.size(); ++i)
+      if ((lumen.vertices[i] - at).squaredNorm() < (lumen.vertices[c] - at).squaredNorm()) c = i;
+    for (std::size_t i = 0; i < lumen.vertices.size(); ++i) {
+      const double q = (lumen.vertices[i] - lumen.vertices[c]).norm() / 2e-3;
+      if (q < 3.0) s.wall.push_back({static_cast<int>(i), w->ps.scene->lumen_normals[i] * (0.5e-3 * std::exp(-q * q))});
+    }
+  }
   w->camera.target = s.carm.isocenter;
   w->camera.azimuth_rad = 30 * kDeg;
   w->camera.elevation_rad = 15 * kDeg;
@@ -158,21 +167,29 @@ World& world() {
   return *w;
 }
 
+// Arg 0: quantum noise on (1) or off (0); Arg 1: the dented wall moves every
+// frame (1: the vessel chord layer is redrawn each frame, the case in wall
+// contact) or stays (0: the layer is reused, navigation without contact).
 void BM_Fluoroscopy1024x768(benchmark::State& state) {
   World& w = world();
   FluoroSettings fs;
-  if (state.range(0) == 0) fs.photons_per_pixel = 0;  // no quantum noise: what the noise costs
+  if (state.range(0) == 0) fs.photons_per_pixel = 0;
+  const bool moving_wall = state.range(1) != 0;
   w.renderer->render_fluoro(w.snapshot, fs);  // background cached
   RenderSnapshot s = w.snapshot;
   const double cpu0 = process_cpu_s();
   for (auto _ : state) {
     ++s.frame_index;
+    const double breathe = 1.0 + 0.1 * std::sin(0.1 * static_cast<double>(s.frame_index));
+    if (moving_wall)
+      for (std::size_t i = 0; i < s.wall.size(); ++i) s.wall[i].displacement = w.snapshot.wall[i].displacement * breathe;
     Frame f = w.renderer->render_fluoro(s, fs);
     benchmark::DoNotOptimize(f.rgba.data());
   }
   state.counters["cpu_ms_per_frame"] = 1e3 * (process_cpu_s() - cpu0) / static_cast<double>(state.iterations());
   state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
   state.counters["facets"] = static_cast<double>(w.ps.scene->lumen.facets.size());
+  state.counters["dent_vertices"] = static_cast<double>(s.wall.size());
 }
 
 void BM_View3d1024x768(benchmark::State& state) {
@@ -182,11 +199,14 @@ void BM_View3d1024x768(benchmark::State& state) {
   RenderSnapshot s = w.snapshot;
   const double cpu0 = process_cpu_s();
   for (auto _ : state) {
-    // A live wire: the nodes move every frame (a 0.1 mm wobble), so the grade halo is repainted.
+    // A live wire and wall: the nodes move every frame (a 0.1 mm wobble), so the grade
+    // halo is repainted, and the dent breathes, so positions and normals are re-uploaded.
     cam.azimuth_rad += 0.01;
     ++s.frame_index;
     for (std::size_t i = 0; i < s.wire_nodes.size(); ++i)
       s.wire_nodes[i] = w.snapshot.wire_nodes[i] + Eigen::Vector3d(0, 0, 1e-4 * std::sin(0.1 * static_cast<double>(s.frame_index + i)));
+    const double breathe = 1.0 + 0.1 * std::sin(0.1 * static_cast<double>(s.frame_index));
+    for (std::size_t i = 0; i < s.wall.size(); ++i) s.wall[i].displacement = w.snapshot.wall[i].displacement * breathe;
     Frame f = w.renderer->render_3d(s, cam, vs);
     benchmark::DoNotOptimize(f.rgba.data());
   }
@@ -220,7 +240,7 @@ void BM_FluoroBackground1024x768(benchmark::State& state) {
 
 // Real time: llvmpipe rasterises in its own thread, so the calling thread's CPU time
 // undercounts the frame.
-BENCHMARK(BM_Fluoroscopy1024x768)->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
+BENCHMARK(BM_Fluoroscopy1024x768)->Args({1, 1})->Args({1, 0})->Args({0, 1})->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
 BENCHMARK(BM_View3d1024x768)->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
 BENCHMARK(BM_EncodePng1024x768)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_FluoroBackground1024x768)->Unit(benchmark::kMillisecond)->Iterations(2);

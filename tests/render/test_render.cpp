@@ -481,6 +481,49 @@ TEST(Fluoroscopy, AsynchronousBackgroundShowsNoneThenTheSynchronousFrame) {
   EXPECT_EQ(r.background_line_integral(s.carm, 20.0), ct_line_integrals(R.ps.scene->ct, s.carm, 20.0));
 }
 
+// The vessel layer is reused while the wall and geometry stay, and redrawn only
+// where the dent moved: every frame of a sequence equals a fresh renderer's frame.
+TEST(Fluoroscopy, ReusedAndPartlyRedrawnVesselLayerMatchesAFreshRenderer) {
+  Renal& R = renal();
+  Renderer r(R.ps.scene);
+  const auto& lumen = R.ps.scene->lumen;
+  auto dent = [&](const Vec3& near, double depth) {
+    std::size_t c = 0;
+    for (std::size_t i = 0; i < lumen.vertices.size(); ++i)
+      if ((lumen.vertices[i] - near).squaredNorm() < (lumen.vertices[c] - near).squaredNorm()) c = i;
+    std::vector<WallDisplacement> w;
+    for (std::size_t i = 0; i < lumen.vertices.size(); ++i) {
+      const double q = (lumen.vertices[i] - lumen.vertices[c]).norm() / 2e-3;
+      if (q < 3.0) w.push_back({static_cast<int>(i), R.ps.scene->lumen_normals[i] * (depth * std::exp(-q * q))});
+    }
+    return w;
+  };
+  RenderSnapshot s = R.snapshot;
+  const auto& nodes = s.wire_nodes;
+  const std::vector<std::vector<WallDisplacement>> walls = {
+      {}, dent(nodes[nodes.size() / 2], 1.5e-3), dent(nodes[nodes.size() / 2], 0.8e-3), dent(nodes.back(), 2e-3), {}};
+  OrbitCamera cam;
+  cam.target = s.carm.isocenter;
+  cam.width = 64;
+  cam.height = 48;
+  std::vector<std::vector<std::uint8_t>> frames;
+  for (std::size_t k = 0; k < walls.size(); ++k) {
+    s.wall = walls[k];
+    s.frame_index = 100 + k;
+    const Frame a = r.render_fluoro(s, quiet());
+    const Frame again = r.render_fluoro(s, quiet());  // nothing changed: the layer is reused
+    r.render_3d(s, cam, View3dSettings{});            // uploads between fluoroscopy frames
+    Renderer fresh(R.ps.scene);
+    const Frame b = fresh.render_fluoro(s, quiet());
+    EXPECT_EQ(a.rgba, b.rgba) << "wall " << k;
+    EXPECT_EQ(again.rgba, b.rgba) << "wall " << k;
+    frames.push_back(a.rgba);
+  }
+  EXPECT_NE(frames[1], frames[0]);  // the dents show (the comparison is not vacuous)
+  EXPECT_NE(frames[3], frames[2]);
+  EXPECT_EQ(frames[4], frames[0]);  // and are undone
+}
+
 TEST(Fluoroscopy, SameSnapshotSamePixels) {
   Renal& R = renal();
   FluoroSettings fs;  // with noise and HUD
