@@ -101,8 +101,10 @@ void BM_HapticStepIsolation(benchmark::State& bs) {
   vp.width = 1024;
   vp.height = 768;
   vp.cpu = 0;
-  vp.fluoro = (views & 1) != 0;
-  vp.view3d = (views & 2) != 0;
+  if (render) {  // without rendering the thread is built (its buffer takes the snapshots) but not started
+    vp.fluoro = (views & 1) != 0;
+    vp.view3d = (views & 2) != 0;
+  }
   vp.keep_latest_png = false;  // the render load only (encoding is the streaming thread's choice)
   vp.camera.target = w.extras.carm.isocenter;
   vp.camera.azimuth_rad = 0.5;
@@ -159,7 +161,8 @@ void BM_HapticStepIsolation(benchmark::State& bs) {
 }
 
 BENCHMARK(BM_HapticStepIsolation)
-    ->Arg(0)->Arg(3)->Arg(0)->Arg(1)->Arg(0)->Arg(2)->Arg(0)->Arg(3)
+    ->Arg(0)->Arg(3)->Arg(0)->Arg(1)->Arg(0)->Arg(2)
+    ->Arg(0)->Arg(3)->Arg(0)->Arg(3)->Arg(0)->Arg(3)->Arg(0)->Arg(3)
     ->Iterations(1)
     ->Unit(benchmark::kSecond)
     ->UseRealTime();
