@@ -5,7 +5,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <memory>
 #include <set>
 #include <vector>
 
@@ -155,6 +157,71 @@ TEST(Snapshot, SteppedStateInContactIsAllocationFreeAndConsistent) {
     ++k;
   }
   EXPECT_EQ(out.wire_nodes.back(), s.rod.x.back());
+}
+
+// The live snapshot through the renderer (make_model_scene: the Model's own lumen,
+// so the wall indices are valid): in the fluoroscopy without CT or contrast the
+// wire is dark exactly where the C-arm projects its nodes (carm.h formula) and
+// the image is blank away from it; the 3D view accepts the deformed wall.
+TEST(Snapshot, LiveSnapshotRendersTheWireWhereTheCarmProjectsIt) {
+  const Model& m = step_testing::renal_model();
+  State s = make_state(m);
+  Output o;
+  for (int i = 1; i <= 2250; ++i) o = step(m, s, Input{0.02 * i * 1e-3, 0.0});
+  ASSERT_GT(o.contact_count, 0);
+  SnapshotExtras x;
+  x.carm.pixels_u = 160;
+  x.carm.pixels_v = 120;
+  x.carm.detector_width_m = 0.16;
+  x.carm.detector_height_m = 0.12;
+  x.carm.isocenter = s.rod.x.back();
+  render::RenderSnapshot snap;
+  prepare_render_snapshot(m, snap);
+  fill_render_snapshot(m, s, o, x, snap);
+  ASSERT_FALSE(snap.wall.empty());
+  auto scene = std::make_shared<const render::Scene>(make_model_scene(m));
+  ASSERT_EQ(scene->lumen.vertices.size(), m.anatomy->lumen.vertices.size());
+  render::Renderer r(scene);
+  render::FluoroSettings fs;
+  fs.photons_per_pixel = 0;
+  fs.hud = false;
+  fs.window_low = 0.0;
+  fs.window_high = 1.0;
+  const render::Frame f = r.render_fluoro(snap, fs);
+  auto grey = [&](int col, int row) {
+    return static_cast<int>(f.rgba[(static_cast<std::size_t>(row) * 160 + static_cast<std::size_t>(col)) * 4]);
+  };
+  // The tip projects to the image centre (isocentre at the tip): dark there.
+  const auto tip = render::project_to_pixel(x.carm, s.rod.x.back());
+  ASSERT_TRUE(tip.has_value());
+  EXPECT_NEAR(tip->x(), 79.5, 1e-6);
+  EXPECT_NEAR(tip->y(), 59.5, 1e-6);
+  const int tc = static_cast<int>(std::lround(tip->x())), tr = static_cast<int>(std::lround(tip->y()));
+  int darkest = 255;
+  for (int dr = -1; dr <= 1; ++dr)
+    for (int dc = -1; dc <= 1; ++dc) darkest = std::min(darkest, grey(tc + dc, tr + dr));
+  EXPECT_LT(darkest, 200);
+  // Pixels farther than 6 px from every projected node are blank (L = 0: white).
+  int blank = 0, checked = 0;
+  for (int row = 0; row < 120; row += 7)
+    for (int col = 0; col < 160; col += 7) {
+      double nearest = 1e9;
+      for (const auto& n : snap.wire_nodes) {
+        const auto p = render::project_to_pixel(x.carm, n);
+        if (p) nearest = std::min(nearest, (*p - Eigen::Vector2d(col, row)).norm());
+      }
+      if (nearest < 6.0) continue;
+      ++checked;
+      blank += grey(col, row) == 255 ? 1 : 0;
+    }
+  EXPECT_GT(checked, 200);
+  EXPECT_EQ(blank, checked);
+  render::OrbitCamera cam;
+  cam.target = s.rod.x.back();
+  cam.distance_m = 0.08;
+  cam.width = 64;
+  cam.height = 48;
+  EXPECT_NO_THROW(r.render_3d(snap, cam, render::View3dSettings{}));
 }
 
 }  // namespace
