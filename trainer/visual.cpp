@@ -68,9 +68,25 @@ std::string VisualThread::gl_renderer() const {
   return gl_renderer_;
 }
 
-std::shared_ptr<const std::vector<std::uint8_t>> VisualThread::latest_png(VisualView view) const {
+std::shared_ptr<const render::Frame> VisualThread::latest_frame(VisualView view) const {
   std::lock_guard<std::mutex> lock(mutex_);
   return latest_[static_cast<int>(view)];
+}
+
+std::shared_ptr<const std::vector<std::uint8_t>> VisualThread::latest_png(VisualView view) const {
+  const int v = static_cast<int>(view);
+  std::shared_ptr<const render::Frame> frame;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    frame = latest_[v];
+    if (!frame) return nullptr;
+    if (encoded_frame_[v] == frame) return encoded_png_[v];
+  }
+  auto png = std::make_shared<const std::vector<std::uint8_t>>(render::encode_png(*frame));  // outside the lock
+  std::lock_guard<std::mutex> lock(mutex_);
+  encoded_frame_[v] = frame;
+  encoded_png_[v] = png;
+  return png;
 }
 
 VisualStats VisualThread::stats() const {
@@ -177,22 +193,20 @@ void VisualThread::render_tick(bool fresh) {
   local_.carm.pixels_v = params_.height;
   for (VisualView view : {VisualView::Fluoro, VisualView::View3d}) {
     if (view == VisualView::Fluoro ? !params_.fluoro : !params_.view3d) continue;
-    const render::Frame frame = view == VisualView::Fluoro
-                                    ? renderer_->render_fluoro(local_, params_.fluoro_settings)
-                                    : renderer_->render_3d(local_, camera_, params_.view3d_settings);
-    std::shared_ptr<const std::vector<std::uint8_t>> png;
-    if (params_.keep_latest_png || !params_.png_dir.empty())
-      png = std::make_shared<const std::vector<std::uint8_t>>(render::encode_png(frame));
+    auto frame = std::make_shared<const render::Frame>(
+        view == VisualView::Fluoro ? renderer_->render_fluoro(local_, params_.fluoro_settings)
+                                   : renderer_->render_3d(local_, camera_, params_.view3d_settings));
     if (!params_.png_dir.empty()) {
+      const std::vector<std::uint8_t> png = render::encode_png(*frame);
       char name[64];
       std::snprintf(name, sizeof name, "/%s_%06d.png", visual_view_name(view), png_number_);
-      write_file_atomic(params_.png_dir + name, std::string_view(reinterpret_cast<const char*>(png->data()), png->size()));
+      write_file_atomic(params_.png_dir + name, std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
     }
     if (params_.on_key_frame)
-      for (std::int64_t id : key_frames_) params_.on_key_frame(view, id, frame);
-    if (params_.keep_latest_png) {
+      for (std::int64_t id : key_frames_) params_.on_key_frame(view, id, *frame);
+    if (params_.keep_latest) {
       std::lock_guard<std::mutex> lock(mutex_);
-      latest_[static_cast<int>(view)] = std::move(png);
+      latest_[static_cast<int>(view)] = std::move(frame);
     }
   }
   key_frames_.clear();

@@ -27,8 +27,10 @@
 // (created by it) inherit the pinning and stay off the haptic core.
 //
 // Sinks (each frame rendered, per view): numbered PNG files in png_dir
-// (fluoro_000001.png, view3d_000001.png, …, written atomically), the latest
-// frame encoded as PNG in memory (latest_png, for streaming), and key frames:
+// (fluoro_000001.png, view3d_000001.png, …, written atomically; the encoding,
+// ~21 ms per 1024 × 768 frame, is done in the visual thread), the latest frame
+// in memory (latest_frame; latest_png encodes it on demand in the caller's
+// thread, once per frame, for streaming), and key frames:
 // send(VisualCommand::key_frame(id)) passes the next frame of each view to
 // on_key_frame(view, id, frame) (called in the visual thread).
 //
@@ -96,7 +98,7 @@ struct VisualParams {
   render::ContextParams context;         // llvmpipe_threads 1 by default
   int cpu = -1;                          // ≥ 0: pin the visual thread (and llvmpipe's) to this CPU
   std::string png_dir;                   // non-empty: every frame as numbered PNG files there
-  bool keep_latest_png = true;           // encode each frame for latest_png()
+  bool keep_latest = true;               // keep each view's latest frame for latest_frame()/latest_png()
   std::function<void(VisualView, std::int64_t id, const render::Frame&)> on_key_frame;
 };
 
@@ -136,8 +138,11 @@ class VisualThread {
   // Into the mailbox (one producer thread); false when it is full.
   bool send(const VisualCommand& command) noexcept { return mailbox_.try_push(command); }
 
-  // Any thread.
-  std::shared_ptr<const std::vector<std::uint8_t>> latest_png(VisualView view) const;  // nullptr: none yet
+  // Any thread. nullptr before the view's first frame (or with keep_latest off).
+  std::shared_ptr<const render::Frame> latest_frame(VisualView view) const;
+  // The latest frame as PNG, encoded in the calling thread the first time it is
+  // asked for (later calls for the same frame return the same bytes).
+  std::shared_ptr<const std::vector<std::uint8_t>> latest_png(VisualView view) const;
   VisualStats stats() const;
   std::string gl_renderer() const;  // "" before start()
 
@@ -165,7 +170,9 @@ class VisualThread {
   mutable std::mutex mutex_;  // guards what other threads read
   std::string error_;
   std::string gl_renderer_;
-  std::shared_ptr<const std::vector<std::uint8_t>> latest_[2];
+  std::shared_ptr<const render::Frame> latest_[2];
+  mutable std::shared_ptr<const render::Frame> encoded_frame_[2];          // latest_png's cache:
+  mutable std::shared_ptr<const std::vector<std::uint8_t>> encoded_png_[2];  // the frame and its PNG
   VisualStats stats_;
 };
 

@@ -30,7 +30,10 @@
 //   t_vessel  length of the ray inside the (deformed) lumen: one additive
 //             pass over every lumen facet writing +|P−S| on facets where the
 //             ray leaves the lumen and −|P−S| where it enters (closed mesh:
-//             Σ exits − Σ entries = chord length inside);
+//             Σ exits − Σ entries = chord length inside); drawn only with
+//             contrast, kept while the wall and the C-arm stay, and when only
+//             the wall moved redrawn inside the scissored projection of the
+//             changed facets (the same pixels as a full redraw);
 //   L_wire    the wire as a cylinder of radius r: 2 μ_wire √(r² − s²) at
 //             distance s from its projected axis (max over segments, round
 //             caps at the nodes, so a wire along the beam is a dot); a wire
@@ -46,7 +49,12 @@
 // 3D view: opaque wire tube (nodes coloured by their grade, seed 0 eq. 4 via
 // the scene's CenterlineLookup), contact points as spheres with force arrows,
 // the target sphere, then the lumen semi-transparent (back faces, then front
-// faces, no depth write); orbit camera.
+// faces, no depth write); orbit camera. Lighting is evaluated per vertex
+// (two-sided Lambert + Blinn–Phong headlight). The deformed wall: each
+// snapshot's displacements (duplicates summed) move their vertices, and the
+// angle-weighted normals of the displaced vertices and their 1-ring are
+// recomputed, so the lighting follows the dent; only changed vertices are
+// uploaded, and nothing when the wall is the previous snapshot's.
 //
 // Wall colouring (what an instructor wants to see): a point on the wall is
 // always "dangerous" by eq. 4 (d ≈ r_p), and a static colouring by the
@@ -128,7 +136,7 @@ struct ContactMarker {
 };
 
 struct WallDisplacement {
-  int vertex = 0;                    // index into Scene::lumen.vertices
+  int vertex = 0;                    // index into Scene::lumen.vertices (repeats are summed)
   Vec3 displacement = Vec3::Zero();  // m
 };
 

@@ -105,7 +105,6 @@ void BM_HapticStepIsolation(benchmark::State& bs) {
     vp.fluoro = (views & 1) != 0;
     vp.view3d = (views & 2) != 0;
   }
-  vp.keep_latest_png = false;  // the render load only (encoding is the streaming thread's choice)
   vp.camera.target = w.extras.carm.isocenter;
   vp.camera.azimuth_rad = 0.5;
   vp.camera.elevation_rad = 0.26;

@@ -95,6 +95,9 @@ TEST(VisualThread, FramesAreTheRenderersFramesOfThePublishedSnapshot) {
   render::OrbitCamera cam = params.camera;
   cam.width = params.width;
   cam.height = params.height;
+  // The raw latest frame and its on-demand PNG agree; asking again returns the same bytes.
+  EXPECT_EQ(v.latest_frame(VisualView::Fluoro)->rgba, render::decode_png(*fluoro).rgba);
+  EXPECT_EQ(v.latest_png(VisualView::Fluoro), fluoro);
   const render::Frame f = render::decode_png(*fluoro);
   EXPECT_EQ(f.width, 64);
   EXPECT_EQ(f.height, 48);
