@@ -32,6 +32,17 @@ VisualThread::VisualThread(std::shared_ptr<const render::Scene> scene, const ren
     throw InputError("VisualParams.fluoro/view3d", "both views off", "at least one view to render");
   if (!params_.png_dir.empty() && !std::filesystem::is_directory(params_.png_dir))
     throw InputError("VisualParams.png_dir", params_.png_dir, "an existing directory");
+  // Copying a vector does not copy its capacity: give each of the three slots
+  // the prototype's room (write, publish, take: the slots rotate through the
+  // writer's place; no thread runs yet), so the haptic side never allocates.
+  for (int k = 0; k < 3; ++k) {
+    render::RenderSnapshot& slot = buffer_.write_buffer();
+    slot.wire_nodes.reserve(prototype.wire_nodes.capacity());
+    slot.contacts.reserve(prototype.contacts.capacity());
+    slot.wall.reserve(prototype.wall.capacity());
+    buffer_.publish();
+    buffer_.update();
+  }
   params_.fluoro_settings.background_async = true;
   camera_ = params_.camera;
   camera_.width = params_.width;

@@ -219,12 +219,18 @@ TEST(VisualThread, BadParamsAreRejected) {
 
 TEST(VisualThread, HapticSidePublishAllocatesNothing) {
   World w;
-  VisualThread v(w.scene, w.snapshot, small_params());  // slots sized like the snapshot; not started
+  // A prepared prototype: empty, with room (what prepare_render_snapshot makes).
+  render::RenderSnapshot proto;
+  proto.wire_nodes.reserve(8);
+  proto.contacts.reserve(4);
+  proto.wall.reserve(12);
+  VisualThread v(w.scene, proto, small_params());  // not started
   const long before = heap_allocations();
   for (int i = 0; i < 1000; ++i) {
     render::RenderSnapshot& s = v.write_snapshot();
-    s.wire_nodes = w.snapshot.wire_nodes;  // same size: capacity reused
-    s.wall = w.snapshot.wall;
+    s.wire_nodes.assign(w.snapshot.wire_nodes.begin(), w.snapshot.wire_nodes.begin() + 1 + i % 4);  // within capacity
+    s.wall.assign(w.snapshot.wall.begin(), w.snapshot.wall.end());
+    s.contacts.assign(w.snapshot.contacts.begin(), w.snapshot.contacts.end());
     s.frame_index = static_cast<std::uint64_t>(i);
     v.publish();
   }
