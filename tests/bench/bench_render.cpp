@@ -8,9 +8,13 @@
 // ENDO_BENCH_RENDER_DIR=<dir> also writes one frame of each view there.
 #include <benchmark/benchmark.h>
 
+#include <time.h>
+
+#include <cmath>
 #include <cstdlib>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "engine/file_util.h"
 #include "engine/render/render.h"
@@ -21,6 +25,27 @@ namespace {
 using namespace endo::render;
 
 constexpr double kDeg = 3.14159265358979323846 / 180.0;
+
+// CPU time of the whole process (this thread, llvmpipe's rasteriser and any
+// worker), s: per frame it is what one core must supply, whatever the load.
+double process_cpu_s() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+// The wire up the right iliac and the aorta into the left renal artery,
+// `into_renal` (m) along it: every `stride`-th truth centerline point.
+std::vector<Eigen::Vector3d> wire_into_left_renal(const endo::anatomy::Phantom& ph, double into_renal, int stride = 4) {
+  const auto& br = ph.truth_centerline.branches;
+  std::vector<Eigen::Vector3d> nodes;
+  for (std::size_t i = 0; i < br[0].points.size(); i += static_cast<std::size_t>(stride)) nodes.push_back(br[0].points[i].position);
+  const std::size_t ostium = static_cast<std::size_t>(br[4].parent_point);
+  for (std::size_t i = 0; i <= ostium; i += static_cast<std::size_t>(stride)) nodes.push_back(br[1].points[i].position);
+  for (std::size_t i = 0; i < br[4].points.size() && br[4].points[i].arclength <= into_renal; i += static_cast<std::size_t>(stride))
+    nodes.push_back(br[4].points[i].position);
+  return nodes;
+}
 
 struct World {
   testing::PhantomScene ps;
@@ -57,8 +82,17 @@ World& world() {
   s.target = w->ps.phantom.targets[0].second;
   s.target_radius_m = 4e-3;
   s.contacts = {{s.wire_nodes.back(), Eigen::Vector3d(0.0, 0.5, 0.1)}};
-  for (int i = 0; i < 200; ++i)  // a dent of 200 wall vertices, re-uploaded every frame
-    s.wall.push_back({i * 37 % static_cast<int>(w->ps.scene->lumen.vertices.size()), Eigen::Vector3d(0, 0, 0.5e-3)});
+  {  // A dent in the aortic wall in the middle of the image: 0.5 mm along the normal, Gaussian over 2 mm.
+    const auto& lumen = w->ps.scene->lumen;
+    const Eigen::Vector3d at = s.wire_nodes[s.wire_nodes.size() * 3 / 5];
+    std::size_t c = 0;
+    for (std::size_t i = 0; i < lumen.vertices.size(); ++i)
+      if ((lumen.vertices[i] - at).squaredNorm() < (lumen.vertices[c] - at).squaredNorm()) c = i;
+    for (std::size_t i = 0; i < lumen.vertices.size(); ++i) {
+      const double q = (lumen.vertices[i] - lumen.vertices[c]).norm() / 2e-3;
+      if (q < 3.0) s.wall.push_back({static_cast<int>(i), w->ps.scene->lumen_normals[i] * (0.5e-3 * std::exp(-q * q))});
+    }
+  }
   w->camera.target = s.carm.isocenter;
   w->camera.azimuth_rad = 30 * kDeg;
   w->camera.elevation_rad = 15 * kDeg;
@@ -90,33 +124,93 @@ World& world() {
     cam.target = d.wire_nodes.back();
     cam.distance_m = 0.12;
     docs.write(w->renderer->render_3d(d, cam, View3dSettings{}));
+    // The wire in the left renal artery: fluoroscopy with contrast at the renal level
+    // (AP, the image centred on the tip), and a 3D close-up with two contacts and a
+    // prescribed dent (2 mm into the inferior wall along the rest normal, Gaussian
+    // over 3 mm: an illustration of the lit deformed wall, not a simulated load).
+    RenderSnapshot r = s;
+    r.wire_nodes = wire_into_left_renal(w->ps.phantom, 0.035);
+    r.radiopaque_tip_nodes = 5;
+    r.tip_grade = endo::anatomy::Grade::Safe;
+    r.carm.primary_rad = 0.0;
+    r.carm.secondary_rad = 0.0;
+    r.carm.pixels_u = 512;
+    r.carm.pixels_v = 384;
+    r.carm.detector_width_m = 0.20;
+    r.carm.detector_height_m = 0.15;
+    r.carm.isocenter = r.wire_nodes.back();
+    r.target_radius_m = 0.0;
+    const auto& lumen = w->ps.scene->lumen;
+    const Eigen::Vector3d dent_at = r.wire_nodes[r.wire_nodes.size() - 3] - Eigen::Vector3d(0, 0, 0.02);  // the inferior wall
+    std::size_t nearest = 0;
+    for (std::size_t i = 0; i < lumen.vertices.size(); ++i)
+      if ((lumen.vertices[i] - dent_at).squaredNorm() < (lumen.vertices[nearest] - dent_at).squaredNorm()) nearest = i;
+    const Eigen::Vector3d wall_point = lumen.vertices[nearest];
+    r.wall.clear();
+    for (std::size_t i = 0; i < lumen.vertices.size(); ++i) {
+      const double q = (lumen.vertices[i] - wall_point).norm() / 3e-3;
+      if (q < 3.0)
+        r.wall.push_back({static_cast<int>(i), w->ps.scene->lumen_normals[i] * (2e-3 * std::exp(-q * q))});
+    }
+    r.contacts = {{wall_point, -0.35 * w->ps.scene->lumen_normals[nearest]},
+                  {r.wire_nodes.back(), Eigen::Vector3d(0.0, -0.1, -0.15)}};
+    r.feedback_force_n = 0.21;
+    PngSequenceSink renal(dir, "renal_");
+    renal.write(w->renderer->render_fluoro(r, FluoroSettings{}));
+    OrbitCamera close = cam;
+    close.target = wall_point;
+    close.azimuth_rad = 0.0;
+    close.elevation_rad = 10 * kDeg;
+    close.distance_m = 0.04;
+    renal.write(w->renderer->render_3d(r, close, View3dSettings{}));
   }
   return *w;
 }
 
+// Arg 0: quantum noise on (1) or off (0); Arg 1: the dented wall moves every
+// frame (1: the vessel chord layer is redrawn each frame, the case in wall
+// contact) or stays (0: the layer is reused, navigation without contact).
 void BM_Fluoroscopy1024x768(benchmark::State& state) {
   World& w = world();
   FluoroSettings fs;
+  if (state.range(0) == 0) fs.photons_per_pixel = 0;
+  const bool moving_wall = state.range(1) != 0;
   w.renderer->render_fluoro(w.snapshot, fs);  // background cached
   RenderSnapshot s = w.snapshot;
+  const double cpu0 = process_cpu_s();
   for (auto _ : state) {
     ++s.frame_index;
+    const double breathe = 1.0 + 0.1 * std::sin(0.1 * static_cast<double>(s.frame_index));
+    if (moving_wall)
+      for (std::size_t i = 0; i < s.wall.size(); ++i) s.wall[i].displacement = w.snapshot.wall[i].displacement * breathe;
     Frame f = w.renderer->render_fluoro(s, fs);
     benchmark::DoNotOptimize(f.rgba.data());
   }
+  state.counters["cpu_ms_per_frame"] = 1e3 * (process_cpu_s() - cpu0) / static_cast<double>(state.iterations());
   state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
   state.counters["facets"] = static_cast<double>(w.ps.scene->lumen.facets.size());
+  state.counters["dent_vertices"] = static_cast<double>(s.wall.size());
 }
 
 void BM_View3d1024x768(benchmark::State& state) {
   World& w = world();
   View3dSettings vs;
   OrbitCamera cam = w.camera;
+  RenderSnapshot s = w.snapshot;
+  const double cpu0 = process_cpu_s();
   for (auto _ : state) {
+    // A live wire and wall: the nodes move every frame (a 0.1 mm wobble), so the grade
+    // halo is repainted, and the dent breathes, so positions and normals are re-uploaded.
     cam.azimuth_rad += 0.01;
-    Frame f = w.renderer->render_3d(w.snapshot, cam, vs);
+    ++s.frame_index;
+    for (std::size_t i = 0; i < s.wire_nodes.size(); ++i)
+      s.wire_nodes[i] = w.snapshot.wire_nodes[i] + Eigen::Vector3d(0, 0, 1e-4 * std::sin(0.1 * static_cast<double>(s.frame_index + i)));
+    const double breathe = 1.0 + 0.1 * std::sin(0.1 * static_cast<double>(s.frame_index));
+    for (std::size_t i = 0; i < s.wall.size(); ++i) s.wall[i].displacement = w.snapshot.wall[i].displacement * breathe;
+    Frame f = w.renderer->render_3d(s, cam, vs);
     benchmark::DoNotOptimize(f.rgba.data());
   }
+  state.counters["cpu_ms_per_frame"] = 1e3 * (process_cpu_s() - cpu0) / static_cast<double>(state.iterations());
   state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
   state.counters["facets"] = static_cast<double>(w.ps.scene->lumen.facets.size());
 }
@@ -146,7 +240,7 @@ void BM_FluoroBackground1024x768(benchmark::State& state) {
 
 // Real time: llvmpipe rasterises in its own thread, so the calling thread's CPU time
 // undercounts the frame.
-BENCHMARK(BM_Fluoroscopy1024x768)->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
+BENCHMARK(BM_Fluoroscopy1024x768)->Args({1, 1})->Args({1, 0})->Args({0, 1})->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
 BENCHMARK(BM_View3d1024x768)->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
 BENCHMARK(BM_EncodePng1024x768)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_FluoroBackground1024x768)->Unit(benchmark::kMillisecond)->Iterations(2);
