@@ -62,8 +62,7 @@ struct RodWorkspace {
   std::vector<int> col_offset;     // Ap[c] − col_first_row[c]: entry (r, c) of the band is at col_offset[c] + r
   std::vector<double> H;           // elastic Hessian in the band layout of A
   std::vector<double> Hv, grad, qdot, mdiag, fext, dfric;
-  std::vector<double> dv_fixed;
-  std::vector<std::uint8_t> fixed;
+  std::vector<double> dv_fixed;    // known Δv of the prescribed (sheath) dofs
   std::vector<Vec3> e, t, m1, m2;  // per edge
   std::vector<double> len;
   // backup of the physical state for the substep fallback
@@ -219,12 +218,16 @@ struct EdgeGeom {
   const std::vector<double>* len;
 };
 
+// Edge vectors and lengths of every edge; tangents and material frames from edge
+// `first_frame` on (the elements the step skips never read the others).
 [[gnu::flatten]] void compute_edges(const RodState& s, std::vector<Vec3>& e, std::vector<Vec3>& t, std::vector<Vec3>& m1,
-                   std::vector<Vec3>& m2, std::vector<double>& len) {
+                   std::vector<Vec3>& m2, std::vector<double>& len, size_t first_frame = 0) {
   const size_t Ne = s.theta.size();
   for (size_t k = 0; k < Ne; ++k) {
     e[k] = s.x[k + 1] - s.x[k];
     len[k] = e[k].norm();
+  }
+  for (size_t k = first_frame; k < Ne; ++k) {
     t[k] = e[k] / len[k];
     // frames belong to s.tangent (== t after rod_update_frames)
     const Vec3 d2 = s.tangent[k].cross(s.d1[k]);
@@ -460,17 +463,21 @@ Eigen::Matrix<double, 6, 6> kappa_hessian(const Vec3& e0, const Vec3& e1, double
   return Eb + Et;
 }
 
-// Runs every element; sink(base, size, G, H) receives local blocks.
+// Runs every element whose dof block reaches dof `first_dof` or beyond (all of them for
+// first_dof = 0); sink(base, size, G, H) receives local blocks. Stretch element k covers
+// dofs 4k … 4k+6, bending/twist element i covers 4(i−1) … 4i+6.
 template <class Sink>
-RodEnergy for_each_element(const RodModel& m, const RodState& s, const EdgeGeom& g, bool hess, Sink&& sink) {
+RodEnergy for_each_element(const RodModel& m, const RodState& s, const EdgeGeom& g, bool hess, Sink&& sink,
+                           int first_dof = 0) {
   RodEnergy E;
   Vec11 G;
   Mat11 H;
-  for (int k = 0; k < m.n_edges(); ++k) {
+  const int k0 = std::max(0, (first_dof - 6 + 3) / 4);  // smallest k with 4k + 6 ≥ first_dof
+  for (int k = k0; k < m.n_edges(); ++k) {
     E.stretch += stretch_element(m, g, k, hess, G, H);
     sink(4 * k, 7, G, H);
   }
-  for (int i = 1; i + 1 < m.n_nodes; ++i) {
+  for (int i = std::max(1, k0); i + 1 < m.n_nodes; ++i) {
     double eb = 0.0, et = 0.0;
     bend_twist_element(m, s, g, i, hess, G, H, &eb, &et);
     E.bend += eb;
@@ -610,7 +617,6 @@ RodState make_rod_state(const RodModel& m, const RodInput& input) {
   w->H.assign(nnz, 0.0);
   for (auto* vec : {&w->Hv, &w->grad, &w->qdot, &w->mdiag, &w->fext, &w->dfric, &w->dv_fixed})
     vec->assign(static_cast<size_t>(n), 0.0);
-  w->fixed.assign(static_cast<size_t>(n), 0);
   w->e.resize(Ne);
   w->t.resize(Ne);
   w->m1.resize(Ne);
@@ -694,8 +700,22 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
   double* Ax = static_cast<double*>(w.A->x);
   const size_t nnz = w.H.size();
 
+  // Sheath: nodes 0 … held−1 are prescribed, and so are the edge angles θ_0 … θ_{held−2}:
+  // exactly the dof prefix 0 … kfree−1 (dof(x_{held−1}) ends at 4(held−1)+2). Those rows
+  // are Dirichlet rows with known Δv, so the step only needs (a) the elements that reach a
+  // free dof, (b) the free columns of A, and (c) the rows kfree … n−1 of its LDLᵀ factor:
+  // with every prescribed column of A zero off the diagonal, rows 0 … kfree−1 of L are the
+  // identity (D = 1 chosen for them), whatever the elements inside the sheath contribute.
+  const double d = in.insertion_m;
+  const int held = sheath_held_nodes(m, d);
+  const int kfree = std::min(static_cast<int>(n), 4 * held - 1);
+  const size_t kf = static_cast<size_t>(kfree);
+  const int k_elem = std::max(0, (kfree - 6 + 3) / 4);  // first stretch element reaching a free dof
+  const size_t c_touch = static_cast<size_t>(std::max(0, kfree - kBand));  // first column an element writes
+  const int* Ap = static_cast<const int*>(w.A->p);
+
   // (x, θ, d1) => edge geometry and material frames
-  compute_edges(s, w.e, w.t, w.m1, w.m2, w.len);
+  compute_edges(s, w.e, w.t, w.m1, w.m2, w.len, static_cast<size_t>(std::max(0, k_elem - 1)));
   double strain0 = 0.0;
   for (size_t k = 0; k < Ne; ++k) strain0 = std::max(strain0, std::abs(w.len[k] / m.rest_length[k] - 1.0));
   // (v, ω) => qdot
@@ -703,24 +723,28 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
     for (int c = 0; c < 3; ++c) w.qdot[4 * k + static_cast<size_t>(c)] = s.v[k](c);
   for (size_t k = 0; k < Ne; ++k) w.qdot[4 * k + 3] = s.omega[k];
 
-  // (x, θ, frames) => grad, H (band), Hv
-  std::fill(w.grad.begin(), w.grad.end(), 0.0);
-  std::fill(w.H.begin(), w.H.end(), 0.0);
+  // (x, θ, frames) => grad, H (band), Hv over the free part
+  std::fill(w.grad.begin() + static_cast<std::ptrdiff_t>(c_touch), w.grad.end(), 0.0);
+  std::fill(w.H.begin() + Ap[c_touch], w.H.end(), 0.0);
   const EdgeGeom g{&w.e, &w.t, &w.m1, &w.m2, &w.len};
-  for_each_element(m, s, g, true, [&](int base, int size, const Vec11& G, const Mat11& H) {
-    if (size == 7)
-      scatter_element<7>(w, base, G, H);
-    else
-      scatter_element<11>(w, base, G, H);
-  });
+  for_each_element(
+      m, s, g, true,
+      [&](int base, int size, const Vec11& G, const Mat11& H) {
+        if (size == 7)
+          scatter_element<7>(w, base, G, H);
+        else
+          scatter_element<11>(w, base, G, H);
+      },
+      kfree);
 
-  // Hv = H·qdot from the symmetric band (upper triangle stored).
-  std::fill(w.Hv.begin(), w.Hv.end(), 0.0);
+  // Hv = H·qdot from the symmetric band (upper triangle stored); rows ≥ kfree only need
+  // columns ≥ kfree.
+  std::fill(w.Hv.begin() + static_cast<std::ptrdiff_t>(c_touch), w.Hv.end(), 0.0);
   {
     const double* band = w.H.data();
     const double* q = w.qdot.data();
     double* Hv = w.Hv.data();
-    for (size_t c = 0; c < n; ++c) {
+    for (size_t c = kf; c < n; ++c) {
       const size_t r0 = static_cast<size_t>(w.col_first_row[c]);
       const double* col = band + w.col_offset[c];  // entry (r, c) at col[r]
       const double qc = q[c];
@@ -733,19 +757,19 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
     }
   }
 
-  // A = (1 + hα) M + (hβ + h²) H + h D_friction + h D_drag + h² K_contact
+  // A = (1 + hα) M + (hβ + h²) H + h D_friction + h D_drag + h² K_contact (free columns;
+  // CHOLMOD's incremental factorisation reads only columns kfree … n−1 of A).
   const double cH = h * m.beta + h * h;
-  for (size_t p = 0; p < nnz; ++p) Ax[p] = cH * w.H[p];
-  std::fill(w.fext.begin(), w.fext.end(), 0.0);
-  std::fill(w.dfric.begin(), w.dfric.end(), 0.0);
+  for (size_t p = static_cast<size_t>(Ap[kf]); p < nnz; ++p) Ax[p] = cH * w.H[p];
   double* b = static_cast<double*>(w.B->x);
-  for (size_t r = 0; r < n; ++r) {
+  for (size_t r = kf; r < n; ++r) {
     const double mr = w.mdiag[r];
     Ax[w.index(static_cast<int>(r), static_cast<int>(r))] += (1.0 + h * m.alpha) * mr;
     // f = −∇E − αMv − βHv;  rhs = h (f + h ∂f/∂x v) = h (f − h H v)
     b[r] = h * (-w.grad[r] - m.alpha * mr * w.qdot[r] - (m.beta + h) * w.Hv[r]);
   }
   for (size_t k = 0; k < Ne; ++k) {  // axial spin drag (torsional viscous friction)
+    if (4 * k + 3 < kf) continue;
     const double c = m.torsional_drag * m.rest_length[k];
     Ax[w.index(static_cast<int>(4 * k + 3), static_cast<int>(4 * k + 3))] += h * c;
     b[4 * k + 3] -= h * c * s.omega[k];
@@ -756,7 +780,8 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
       const Mat3& K = contacts->stiffness[k];
       const Vec3 Kv = K * s.v[k];
       const int base = static_cast<int>(4 * k);
-      for (int a = 0; a < 3; ++a) {
+      const bool node_free = k >= static_cast<size_t>(held);  // else its rows are prescribed
+      for (int a = 0; a < 3 && node_free; ++a) {
         b[4 * k + static_cast<size_t>(a)] += h * (f(a) - h * Kv(a));
         for (int c = a; c < 3; ++c) Ax[w.index(base + a, base + c)] += h * h * 0.5 * (K(a, c) + K(c, a));
       }
@@ -772,7 +797,7 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
         const double mu_fn = m.friction_mu * fn;
         const Vec3 ft = -mu_fn * vt / sig;
         const Mat3 Df = mu_fn * (P / sig - vt * vt.transpose() / (sig * sig * sig)) * P;
-        for (int a = 0; a < 3; ++a) {
+        for (int a = 0; a < 3 && node_free; ++a) {
           b[4 * k + static_cast<size_t>(a)] += h * ft(a);
           for (int c = a; c < 3; ++c) Ax[w.index(base + a, base + c)] += h * 0.5 * (Df(a, c) + Df(c, a));
         }
@@ -781,6 +806,7 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
         for (int side = 0; side < 2; ++side) {
           if ((side == 0 && k == 0) || (side == 1 && k == Ne)) continue;
           const size_t ed = side == 0 ? k - 1 : k;
+          if (4 * ed + 3 < kf) continue;  // prescribed edge angle
           const double r = m.radius[ed];
           const double vsurf = r * s.omega[ed];
           const double sg = std::sqrt(vsurf * vsurf + vs * vs);
@@ -794,53 +820,57 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
   }
 
   // Sheath: prescribed dofs (Dirichlet rows with known Δv).
-  const double d = in.insertion_m;
   update_rest_curvature_release(m, s, d);
-  const int held = sheath_held_nodes(m, d);
-  std::fill(w.fixed.begin(), w.fixed.end(), 0);
   for (int k = 0; k < held; ++k) {
     const size_t kk = static_cast<size_t>(k);
     const Vec3 target = m.entry_point + (m.arclength[kk] - (m.length() - d)) * m.entry_direction;
     const Vec3 vt = (target - s.x[kk]) / h;
-    for (int c = 0; c < 3; ++c) {
-      w.fixed[4 * kk + static_cast<size_t>(c)] = 1;
-      w.dv_fixed[4 * kk + static_cast<size_t>(c)] = vt(c) - s.v[kk](c);
-    }
-    if (k + 1 < held) {
-      w.fixed[4 * kk + 3] = 1;
-      w.dv_fixed[4 * kk + 3] = (in.rotation_rad - s.theta[kk]) / h - s.omega[kk];
-    }
+    for (int c = 0; c < 3; ++c) w.dv_fixed[4 * kk + static_cast<size_t>(c)] = vt(c) - s.v[kk](c);
+    if (k + 1 < held) w.dv_fixed[4 * kk + 3] = (in.rotation_rad - s.theta[kk]) / h - s.omega[kk];
   }
-  for (size_t j = 0; j < n; ++j) {
-    if (!w.fixed[j]) continue;
+  // The known Δv_j of the prescribed dofs coupled to free ones move to the right-hand side.
+  for (size_t j = c_touch; j < kf; ++j) {
     const int jj = static_cast<int>(j);
     const double dv = w.dv_fixed[j];
-    for (int r = std::max(0, jj - kBand); r <= std::min(static_cast<int>(n) - 1, jj + kBand); ++r) {
-      if (r == jj) continue;
-      const int idx = r < jj ? w.index(r, jj) : w.index(jj, r);
-      if (!w.fixed[static_cast<size_t>(r)]) b[r] -= Ax[idx] * dv;
+    for (int r = kfree; r <= std::min(static_cast<int>(n) - 1, jj + kBand); ++r) {
+      if (jj < w.col_first_row[static_cast<size_t>(r)]) continue;
+      const int idx = w.index(jj, r);
+      b[r] -= Ax[idx] * dv;
       Ax[idx] = 0.0;
     }
-    const int dj = w.index(jj, jj);
-    b[j] = Ax[dj] * dv;
   }
+  std::fill(b, b + kf, 0.0);
   if (reg > 0.0)
-    for (size_t r = 0; r < n; ++r) Ax[w.index(static_cast<int>(r), static_cast<int>(r))] *= (1.0 + reg);
+    for (size_t r = kf; r < n; ++r) Ax[w.index(static_cast<int>(r), static_cast<int>(r))] *= (1.0 + reg);
 
-  // Numeric factorisation reusing the symbolic one; positive definite iff every pivot of
-  // D (simplicial LDLᵀ stores D on L's diagonal) is positive and finite.
-  cholmod_factorize(w.A, w.L, &w.cc);
-  if (w.cc.status != CHOLMOD_OK && w.cc.status != CHOLMOD_NOT_POSDEF) return false;
+  // Numeric factorisation reusing the symbolic one (simplicial LDLᵀ, rows computed one at
+  // a time by cholmod_rowfac): rows 0 … kfree−1 of L set to the identity by hand, rows
+  // kfree … n−1 computed incrementally (cholmod_rowfac requires those columns empty:
+  // Lnz = 1). Positive definite iff every pivot of D (stored on L's diagonal) is positive
+  // and finite.
   {
-    const int* Lp = static_cast<const int*>(w.L->p);
-    const double* Lx = static_cast<const double*>(w.L->x);
-    for (size_t j = 0; j < n; ++j) {
+    cholmod_factor* L = w.L;
+    const int* Lp = static_cast<const int*>(L->p);
+    int* Li = static_cast<int*>(L->i);
+    int* Lnz = static_cast<int*>(L->nz);
+    double* Lx = static_cast<double*>(L->x);
+    L->minor = n;
+    for (size_t j = 0; j < n; ++j) Lnz[j] = 1;
+    for (size_t j = 0; j < kf; ++j) {
+      Li[Lp[j]] = static_cast<int>(j);
+      Lx[Lp[j]] = 1.0;
+    }
+    double beta[2] = {0.0, 0.0};
+    if (kf < n) cholmod_rowfac(w.A, nullptr, beta, kf, n, L, &w.cc);
+    if (w.cc.status != CHOLMOD_OK && w.cc.status != CHOLMOD_NOT_POSDEF) return false;
+    for (size_t j = kf; j < n; ++j) {
       const double dj = Lx[Lp[j]];
       if (!(dj > 0.0) || !std::isfinite(dj)) return false;
     }
   }
   if (!cholmod_solve2(CHOLMOD_A, w.L, w.B, nullptr, &w.X, nullptr, &w.Y, &w.E, &w.cc)) return false;
-  const double* dv = static_cast<const double*>(w.X->x);
+  double* dv = static_cast<double*>(w.X->x);
+  std::copy(w.dv_fixed.begin(), w.dv_fixed.begin() + static_cast<std::ptrdiff_t>(kf), dv);
   for (size_t r = 0; r < n; ++r)
     if (!std::isfinite(dv[r])) return false;
 
