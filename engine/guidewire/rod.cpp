@@ -787,33 +787,34 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
       }
       const Vec3& nrm = contacts->normal[k];
       if (m.friction_mu > 0.0 && nrm.squaredNorm() > 0.0) {
-        // Regularised Coulomb friction: f_t = −μ|f_n| v_t / sqrt(|v_t|² + v_s²) and
-        // its velocity Jacobian −∂f_t/∂v = μ|f_n| (P/σ − v_t v_tᵀ/σ³) P (positive semidefinite).
+        // Regularised Coulomb friction f_t = −μ|f_n| v_t / sqrt(|v_t|² + v_s²), taken
+        // semi-implicitly: the viscosity c = μ|f_n|/σ(v_t) from the start of the step,
+        // the velocity from its end, f_t = −c P v⁺ (rhs −h c P v, matrix + h c P). In
+        // steady sliding this is the law above; unlike its linearisation at v, whose
+        // force keeps pointing against the old velocity when the velocity reverses within
+        // a step (measured: +2e-5 relative energy per step in the 90° bend test), it
+        // never does positive work: f_t·v⁺ = −c |P v⁺|² ≤ 0.
         const double fn = std::abs(f.dot(nrm));
         const Mat3 P = Mat3::Identity() - nrm * nrm.transpose();
         const Vec3 vt = P * s.v[k];
         const double vs = m.friction_velocity;
-        const double sig = std::sqrt(vt.squaredNorm() + vs * vs);
         const double mu_fn = m.friction_mu * fn;
-        const Vec3 ft = -mu_fn * vt / sig;
-        const Mat3 Df = mu_fn * (P / sig - vt * vt.transpose() / (sig * sig * sig)) * P;
+        const double cf = mu_fn / std::sqrt(vt.squaredNorm() + vs * vs);
         for (int a = 0; a < 3 && node_free; ++a) {
-          b[4 * k + static_cast<size_t>(a)] += h * ft(a);
-          for (int c = a; c < 3; ++c) Ax[w.index(base + a, base + c)] += h * 0.5 * (Df(a, c) + Df(c, a));
+          b[4 * k + static_cast<size_t>(a)] -= h * cf * vt(a);
+          for (int c = a; c < 3; ++c) Ax[w.index(base + a, base + c)] += h * cf * P(a, c);
         }
-        // The same law on the wire's surface spin: torque on the adjacent edges
-        // (half each), τ = −½ μ|f_n| r (r ω)/sqrt((r ω)² + v_s²).
+        // The same law on the wire's surface spin (surface speed r ω): torque on the
+        // adjacent edges, half each, τ = −½ μ|f_n| r (r ω⁺)/sqrt((r ω)² + v_s²).
         for (int side = 0; side < 2; ++side) {
           if ((side == 0 && k == 0) || (side == 1 && k == Ne)) continue;
           const size_t ed = side == 0 ? k - 1 : k;
           if (4 * ed + 3 < kf) continue;  // prescribed edge angle
           const double r = m.radius[ed];
           const double vsurf = r * s.omega[ed];
-          const double sg = std::sqrt(vsurf * vsurf + vs * vs);
-          const double tau = -0.5 * mu_fn * r * vsurf / sg;
-          const double dtau = 0.5 * mu_fn * r * r * vs * vs / (sg * sg * sg);
-          b[4 * ed + 3] += h * tau;
-          Ax[w.index(static_cast<int>(4 * ed + 3), static_cast<int>(4 * ed + 3))] += h * dtau;
+          const double cs = 0.5 * mu_fn * r * r / std::sqrt(vsurf * vsurf + vs * vs);
+          b[4 * ed + 3] -= h * cs * s.omega[ed];
+          Ax[w.index(static_cast<int>(4 * ed + 3), static_cast<int>(4 * ed + 3))] += h * cs;
         }
       }
     }

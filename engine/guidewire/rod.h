@@ -95,7 +95,9 @@ struct RodInput {
 // zero if the node touches no wall) from which regularised Coulomb friction is formed:
 //   f_t = −μ |f_i·n_i| v_t / sqrt(|v_t|² + v_s²),  v_t = (I − n nᵀ) v_i
 // (tangential force limited by μ|f_n|, smoothed by the velocity scale v_s), and the
-// same law on the wire's spin at its surface (torque on the adjacent edges).
+// same law on the wire's spin at its surface (torque on the adjacent edges). The step
+// takes it semi-implicitly, μ|f_n|/sqrt(|v_t|² + v_s²) from the start of the step times
+// the end-of-step velocity, so friction never does positive work.
 struct ContactSet {
   std::vector<Vec3> force;
   std::vector<Mat3> stiffness;

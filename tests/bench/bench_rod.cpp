@@ -1,9 +1,13 @@
 // One implicit rod step (forces + Jacobians + CHOLMOD numeric factorisation + solve)
-// at 100, 200 and 400 nodes: a 0.035" angled wire partly inserted into a rigid straight
-// tube, with penalty contacts where it touches (issue 3 target: median ≤ 150 µs at 200
-// nodes, 400 nodes ≤ 2.2 × 200).
+// at 100, 200 and 400 nodes (issue 3 target: median ≤ 150 µs at 200 nodes, 400 nodes
+// ≤ 2.2 × 200), a 0.035" angled wire 0.6 m long in a rigid straight tube with penalty
+// contacts where it touches:
+//   BM_RodStep      100 mm inserted (1/6 of the nodes free, the rest held by the sheath,
+//                   whose prescribed dofs the step does not solve for);
+//   BM_RodStepFree  fully inserted (every node but the first two free): the worst case.
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "engine/guidewire/device.h"
@@ -56,8 +60,43 @@ void BM_RodStep(benchmark::State& st) {
   st.counters["substep_retries"] = static_cast<double>(s.counters.substep_retries);
 }
 
+void BM_RodStepFree(benchmark::State& st) {
+  const int N = static_cast<int>(st.range(0));
+  DeviceParams p;
+  p.name = "bench";
+  p.length = 0.6;
+  p.tip_shape = TipShape::angled;
+  p.tip_angle = 3.14159265358979 / 4;
+  p.tip_bend_radius = 5e-3;
+  p.tip_straight_length = 3e-3;
+  p.tip_length = 0.03;
+  const RodModel m = make_rod_model(p, N, 1e-3, Sheath{});
+  RodState s = make_rod_state(m, {0.0, 0.0});
+  ContactSet c(m.n_nodes);
+  const double d_end = clamp_insertion(m, m.length());
+  double d = 0.0;
+  while (d < d_end) {  // pushed in at 200 mm/s
+    d = std::min(d_end, d + 0.2 * m.dt);
+    tube_contacts(m, s, 2e-3, 2000.0, c);
+    rod_step(m, s, {d, 0.0}, &c);
+  }
+  for (int k = 0; k < 200; ++k) {  // settle
+    tube_contacts(m, s, 2e-3, 2000.0, c);
+    rod_step(m, s, s.input, &c);
+  }
+  const auto retries_before = s.counters.substep_retries;
+  tube_contacts(m, s, 2e-3, 2000.0, c);
+  for (auto _ : st) {
+    rod_step(m, s, s.input, &c);
+    benchmark::DoNotOptimize(s.x.back());
+  }
+  st.counters["substep_retries"] = static_cast<double>(s.counters.substep_retries - retries_before);
+}
+
 }  // namespace
 
 BENCHMARK(BM_RodStep)->Arg(100)->Arg(200)->Arg(400)->Unit(benchmark::kMicrosecond)->Repetitions(5)->ReportAggregatesOnly(true);
+
+BENCHMARK(BM_RodStepFree)->Arg(100)->Arg(200)->Arg(400)->Unit(benchmark::kMicrosecond)->Repetitions(5)->ReportAggregatesOnly(true);
 
 BENCHMARK_MAIN();

@@ -184,7 +184,12 @@ TubeRun insert_and_hold(const RodModel& m, ContactFn&& contact_fn, double speed,
       return out;
     }
   }
-  // undriven: total energy (kinetic + elastic + wall penalty) never increases
+  // Undriven: the total energy (kinetic + elastic + wall penalty) never increases beyond
+  // the rounding of its own evaluation. E is a sum of M ≈ 5N terms (stretch, bend, twist,
+  // kinetic, penalty; N = 111 here) of one sign, each computed to a few ulps, so
+  // |δE| ≤ γ_M E ≈ M u E ≈ 6e-14 E (u = 2^−53; Higham, Accuracy and Stability, §4.2);
+  // allowed: 1e-13 E. (Measured: ≤ 2.4e-15 E; the linearised friction of 10b08d1 and
+  // before gave +2.1e-5 E in the bend.)
   auto total = [&] {
     contact_fn(s, c);
     return rod_kinetic_energy(m, s) + rod_energy(m, s).total() + penalty_energy(c);
@@ -193,7 +198,7 @@ TubeRun insert_and_hold(const RodModel& m, ContactFn&& contact_fn, double speed,
   for (int k = 0; k < hold_steps; ++k) {
     rod_step(m, s, s.input, &c);
     const double En = total();
-    if (En > E * (1 + 1e-9)) {
+    if (En > E * (1 + 1e-13)) {
       ++out.energy_increases;
       out.worst_increase = std::max(out.worst_increase, (En - E) / E);
     }
@@ -229,9 +234,9 @@ TEST(RodDriving, InsertionNinetyDegreeBend10s) {
       1000);
   EXPECT_TRUE(r.finite);
   EXPECT_LT(r.max_len_err, 1e-3);
-  // Not asserted here (open, see the issue-3 report): in the bend the undriven energy
-  // fluctuates by ~2e-5 relative once the wire rests on the curved wall (the test's
-  // penalty contacts are explicit and K = k n nᵀ omits the wall-curvature term).
+  // The wire rests on the curved wall with friction (μ = 0.1): undriven, it only loses
+  // energy (friction is semi-implicit and dissipative by construction, see rod.h).
+  EXPECT_EQ(r.energy_increases, 0) << "worst relative increase " << r.worst_increase;
   EXPECT_EQ(r.counters.nonfinite_guards, 0);
 }
 
