@@ -86,6 +86,17 @@ struct RodWorkspace {
   }
 };
 
+namespace {
+// x = A⁻¹ b with the current factor (see make_rod_state for the Y workspace shape).
+bool solve(RodWorkspace& w) {
+  if (w.Y && w.Y->ncol == static_cast<size_t>(w.n) && w.Y->nzmax >= 4 * w.Y->ncol) {
+    w.Y->nrow = 4;
+    w.Y->d = 4;
+  }
+  return cholmod_solve2(CHOLMOD_A, w.L, w.B, nullptr, &w.X, nullptr, &w.Y, &w.E, &w.cc) != 0;
+}
+}  // namespace
+
 void ContactSet::resize(int n_nodes) {
   force.assign(static_cast<size_t>(std::max(n_nodes, 0)), Vec3::Zero());
   stiffness.assign(static_cast<size_t>(std::max(n_nodes, 0)), Mat3::Zero());
@@ -609,11 +620,13 @@ RodState make_rod_state(const RodModel& m, const RodInput& input) {
   for (int c = 0; c < n; ++c) w->col_offset[static_cast<size_t>(c)] = Ap[c] - w->col_first_row[static_cast<size_t>(c)];
   w->L = cholmod_analyze(w->A, &w->cc);  // symbolic analysis, once per session
   if (!w->L) throw InputError("rod workspace", "CHOLMOD symbolic analysis failed", "a valid band pattern");
-  // Four right-hand-side columns (only the first is used): cholmod_solve2 (SuiteSparse
-  // 5.12) shrinks its Y workspace to the column count and reallocates it on the next call
-  // unless there are at least four columns — measured: 2 mallocs per solve with 1 column,
-  // none with 4 (test_rod_driving NoAllocationInSteadyStateSteps).
-  w->B = cholmod_zeros(static_cast<size_t>(n), 4, CHOLMOD_REAL, &w->cc);
+  // One right-hand-side column. cholmod_solve2 (SuiteSparse 5.12, simplicial) keeps its Y
+  // workspace as a 4 × n block but records the column count of the last solve in Y's
+  // nrow/d, so that the next call's size check fails and Y is reallocated (measured: 2
+  // mallocs per solve). solve() below restores Y's recorded shape to the allocated 4 × n
+  // before each call, which makes the check pass (no allocation; test_rod_driving
+  // NoAllocationInSteadyStateSteps) and solves one column instead of four.
+  w->B = cholmod_zeros(static_cast<size_t>(n), 1, CHOLMOD_REAL, &w->cc);
   w->H.assign(nnz, 0.0);
   for (auto* vec : {&w->Hv, &w->grad, &w->qdot, &w->mdiag, &w->fext, &w->dfric, &w->dv_fixed})
     vec->assign(static_cast<size_t>(n), 0.0);
@@ -639,7 +652,7 @@ RodState make_rod_state(const RodModel& m, const RodInput& input) {
   {
     RodWorkspace& W = *s.work;
     cholmod_factorize(W.A, W.L, &W.cc);
-    cholmod_solve2(CHOLMOD_A, W.L, W.B, nullptr, &W.X, nullptr, &W.Y, &W.E, &W.cc);
+    solve(W);
   }
   return s;
 }
@@ -869,7 +882,7 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
       if (!(dj > 0.0) || !std::isfinite(dj)) return false;
     }
   }
-  if (!cholmod_solve2(CHOLMOD_A, w.L, w.B, nullptr, &w.X, nullptr, &w.Y, &w.E, &w.cc)) return false;
+  if (!solve(w)) return false;
   double* dv = static_cast<double*>(w.X->x);
   std::copy(w.dv_fixed.begin(), w.dv_fixed.begin() + static_cast<std::ptrdiff_t>(kf), dv);
   for (size_t r = 0; r < n; ++r)
