@@ -58,7 +58,7 @@ struct RodWorkspace {
   cholmod_dense* Y = nullptr;    // cholmod_solve2 workspace
   cholmod_dense* E = nullptr;    // cholmod_solve2 workspace
   int n = 0;
-  std::vector<int> col_first_row;  // max(0, c − kBand) per column
+  std::vector<int> col_first_row;  // first stored row of column c (profile of the element blocks)
   std::vector<int> col_offset;     // Ap[c] − col_first_row[c]: entry (r, c) of the band is at col_offset[c] + r
   std::vector<double> H;           // elastic Hessian in the band layout of A
   std::vector<double> Hv, grad, qdot, mdiag, fext, dfric;
@@ -81,7 +81,7 @@ struct RodWorkspace {
     if (E) cholmod_free_dense(&E, &cc);
     cholmod_finish(&cc);
   }
-  int index(int r, int c) const {  // r ≤ c, |r − c| ≤ kBand
+  int index(int r, int c) const {  // col_first_row[c] ≤ r ≤ c
     return col_offset[static_cast<size_t>(c)] + r;
   }
 };
@@ -558,7 +558,8 @@ Eigen::MatrixXd rod_hessian_dense(const RodModel& m, const RodState& s) {
     const Vec3 u = parallel_transport(s.tangent[i - 1], s.tangent[i], s.d1[i - 1]);
     const double ang = std::atan2(s.tangent[i].dot(u.cross(s.d1[i])), u.dot(s.d1[i]));
     const double old = s.ref_twist[i];
-    s.ref_twist[i] = old + std::remainder(ang - old, kTwoPi);
+    const double dang = ang - old;  // remainder(x, 2π) = x exactly for |x| < π
+    s.ref_twist[i] = old + (std::abs(dang) < 0.5 * kTwoPi ? dang : std::remainder(dang, kTwoPi));
   }
 }
 
@@ -595,11 +596,24 @@ RodState make_rod_state(const RodModel& m, const RodInput& input) {
   w->cc.nmethods = 1;
   w->cc.method[0].ordering = CHOLMOD_NATURAL;  // the band is already optimal: no fill
   w->cc.postorder = 0;                         // keep the identity permutation (no A(p,p) copy)
-  w->col_first_row.resize(static_cast<size_t>(n));
+  // Profile (skyline) pattern of the upper triangle: column c holds rows from the first
+  // dof of the lowest element block containing c (stretch k: dofs 4k … 4k+6; bending/twist
+  // i: 4(i−1) … 4i+6) down to c. Every element block is contiguous, so this is exactly the
+  // union of the element blocks (and LDLᵀ fills nothing outside it); half-bandwidth 10 for
+  // x_k's third component, 7–9 for the others (≈ 14 % fewer entries than the full band).
+  w->col_first_row.assign(static_cast<size_t>(n), n);
+  auto cover = [&](int base, int size) {
+    for (int c = base; c < std::min(n, base + size); ++c)
+      w->col_first_row[static_cast<size_t>(c)] = std::min(w->col_first_row[static_cast<size_t>(c)], base);
+  };
+  for (int k = 0; k < m.n_edges(); ++k) cover(4 * k, 7);
+  for (int i = 1; i + 1 < m.n_nodes; ++i) cover(4 * (i - 1), 11);
   size_t nnz = 0;
   for (int c = 0; c < n; ++c) {
-    w->col_first_row[static_cast<size_t>(c)] = std::max(0, c - kBand);
-    nnz += static_cast<size_t>(c - std::max(0, c - kBand) + 1);
+    const int first = w->col_first_row[static_cast<size_t>(c)];
+    if (first > c || c - first > kBand)
+      throw InputError("rod workspace", "dof pattern broken at column " + std::to_string(c), "a band of half-width ≤ 10");
+    nnz += static_cast<size_t>(c - first + 1);
   }
   w->A = cholmod_allocate_sparse(static_cast<size_t>(n), static_cast<size_t>(n), nnz, 1, 1, 1, CHOLMOD_REAL, &w->cc);
   if (!w->A) throw InputError("rod workspace", "CHOLMOD could not allocate the system", "enough memory");
@@ -609,7 +623,7 @@ RodState make_rod_state(const RodModel& m, const RodInput& input) {
   int pos = 0;
   for (int c = 0; c < n; ++c) {
     Ap[c] = pos;
-    for (int r = std::max(0, c - kBand); r <= c; ++r) {
+    for (int r = w->col_first_row[static_cast<size_t>(c)]; r <= c; ++r) {
       Ai[pos] = r;
       Ax[pos] = (r == c) ? 1.0 : 0.0;
       ++pos;
