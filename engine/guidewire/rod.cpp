@@ -22,7 +22,10 @@ constexpr double kMaxStrainJump = 2e-4;  // largest growth of max edge strain ac
 // marked [[gnu::flatten]] because g++ 12 -O2 leaves many of the small fixed-size Eigen
 // kernels they use out of line (measured: ≈ 18 % of the step was call overhead); the
 // element Hessians use reciprocals instead of repeated divisions and only fill the H8
-// blocks the map to H11 reads; H·v is one symmetric band product after assembly.
+// blocks the map to H11 reads; H·v is one symmetric band product after assembly. The
+// system is assembled over the profile of the element blocks, and only its part beyond
+// the sheath-held dof prefix is computed and factorised (substep); the solve takes one
+// right-hand-side column.
 
 using Vec8 = Eigen::Matrix<double, 8, 1>;
 using Mat8 = Eigen::Matrix<double, 8, 8>;
@@ -61,7 +64,7 @@ struct RodWorkspace {
   std::vector<int> col_first_row;  // first stored row of column c (profile of the element blocks)
   std::vector<int> col_offset;     // Ap[c] − col_first_row[c]: entry (r, c) of the band is at col_offset[c] + r
   std::vector<double> H;           // elastic Hessian in the band layout of A
-  std::vector<double> Hv, grad, qdot, mdiag, fext, dfric;
+  std::vector<double> Hv, grad, qdot, mdiag;
   std::vector<double> dv_fixed;    // known Δv of the prescribed (sheath) dofs
   std::vector<Vec3> e, t, m1, m2;  // per edge
   std::vector<double> len;
@@ -642,7 +645,7 @@ RodState make_rod_state(const RodModel& m, const RodInput& input) {
   // NoAllocationInSteadyStateSteps) and solves one column instead of four.
   w->B = cholmod_zeros(static_cast<size_t>(n), 1, CHOLMOD_REAL, &w->cc);
   w->H.assign(nnz, 0.0);
-  for (auto* vec : {&w->Hv, &w->grad, &w->qdot, &w->mdiag, &w->fext, &w->dfric, &w->dv_fixed})
+  for (auto* vec : {&w->Hv, &w->grad, &w->qdot, &w->mdiag, &w->dv_fixed})
     vec->assign(static_cast<size_t>(n), 0.0);
   w->e.resize(Ne);
   w->t.resize(Ne);

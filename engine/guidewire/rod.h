@@ -34,7 +34,10 @@
 // both end nodes in the sheath have θ prescribed to the commanded rotation. Every
 // other node/edge is free. The insertion is clamped to [0, L − s_1] so the first edge
 // always stays in the sheath (the wire is always held). Prescribed DOFs enter the
-// implicit system as Dirichlet rows (known Δv), so the sparsity pattern never changes.
+// implicit system as Dirichlet rows (known Δv), so the sparsity pattern never changes;
+// they are the dof prefix 0 … 4·held−2, so the step assembles and factorises only the
+// rows after it (cholmod_rowfac from the first free row) and skips the elements that
+// lie wholly inside the sheath.
 #pragma once
 
 #include <Eigen/Core>

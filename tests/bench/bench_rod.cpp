@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <vector>
 
 #include "engine/guidewire/device.h"
 #include "engine/guidewire/rod.h"
@@ -95,8 +96,11 @@ void BM_RodStepFree(benchmark::State& st) {
 
 }  // namespace
 
-BENCHMARK(BM_RodStep)->Arg(100)->Arg(200)->Arg(400)->Unit(benchmark::kMicrosecond)->Repetitions(5)->ReportAggregatesOnly(true);
+// The machine is shared: the minimum over repetitions is reported next to the median.
+double min_of(const std::vector<double>& v) { return *std::min_element(v.begin(), v.end()); }
 
-BENCHMARK(BM_RodStepFree)->Arg(100)->Arg(200)->Arg(400)->Unit(benchmark::kMicrosecond)->Repetitions(5)->ReportAggregatesOnly(true);
+BENCHMARK(BM_RodStep)->Arg(100)->Arg(200)->Arg(400)->Unit(benchmark::kMicrosecond)->Repetitions(5)->ComputeStatistics("min", min_of)->ReportAggregatesOnly(true);
+
+BENCHMARK(BM_RodStepFree)->Arg(100)->Arg(200)->Arg(400)->Unit(benchmark::kMicrosecond)->Repetitions(5)->ComputeStatistics("min", min_of)->ReportAggregatesOnly(true);
 
 BENCHMARK_MAIN();
