@@ -4,6 +4,7 @@
 // contacts where it touches:
 //   BM_RodStep      100 mm inserted (1/6 of the nodes free, the rest held by the sheath,
 //                   whose prescribed dofs the step does not solve for);
+//   BM_RodStepHalf  pushed in to half the wire, then settled;
 //   BM_RodStepFree  fully inserted (every node but the first two free): the worst case.
 #include <benchmark/benchmark.h>
 
@@ -61,7 +62,8 @@ void BM_RodStep(benchmark::State& st) {
   st.counters["substep_retries"] = static_cast<double>(s.counters.substep_retries);
 }
 
-void BM_RodStepFree(benchmark::State& st) {
+// Inserted at 200 mm/s to `fraction` of the largest insertion, then settled.
+void inserted_step(benchmark::State& st, double fraction) {
   const int N = static_cast<int>(st.range(0));
   DeviceParams p;
   p.name = "bench";
@@ -74,7 +76,7 @@ void BM_RodStepFree(benchmark::State& st) {
   const RodModel m = make_rod_model(p, N, 1e-3, Sheath{});
   RodState s = make_rod_state(m, {0.0, 0.0});
   ContactSet c(m.n_nodes);
-  const double d_end = clamp_insertion(m, m.length());
+  const double d_end = fraction * clamp_insertion(m, m.length());
   double d = 0.0;
   while (d < d_end) {  // pushed in at 200 mm/s
     d = std::min(d_end, d + 0.2 * m.dt);
@@ -94,6 +96,9 @@ void BM_RodStepFree(benchmark::State& st) {
   st.counters["substep_retries"] = static_cast<double>(s.counters.substep_retries - retries_before);
 }
 
+void BM_RodStepFree(benchmark::State& st) { inserted_step(st, 1.0); }
+void BM_RodStepHalf(benchmark::State& st) { inserted_step(st, 0.5); }
+
 }  // namespace
 
 // The machine is shared: the minimum over repetitions is reported next to the median.
@@ -101,6 +106,7 @@ double min_of(const std::vector<double>& v) { return *std::min_element(v.begin()
 
 BENCHMARK(BM_RodStep)->Arg(100)->Arg(200)->Arg(400)->Unit(benchmark::kMicrosecond)->Repetitions(5)->ComputeStatistics("min", min_of)->ReportAggregatesOnly(true);
 
+BENCHMARK(BM_RodStepHalf)->Arg(100)->Arg(200)->Arg(400)->Unit(benchmark::kMicrosecond)->Repetitions(5)->ComputeStatistics("min", min_of)->ReportAggregatesOnly(true);
 BENCHMARK(BM_RodStepFree)->Arg(100)->Arg(200)->Arg(400)->Unit(benchmark::kMicrosecond)->Repetitions(5)->ComputeStatistics("min", min_of)->ReportAggregatesOnly(true);
 
 BENCHMARK_MAIN();
