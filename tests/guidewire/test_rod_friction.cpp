@@ -5,7 +5,8 @@
 //   - spinning under a known normal load: the torque the sheath transmits equals the
 //     friction torque μ N r per contact (same regularisation on the surface speed r ω);
 //   - capstan (Euler–Eytelwein): a wire pulled around a rigid cylinder by θ carries
-//     T₂ = T₁ e^{μθ} on the pulling side.
+//     T₂ = T₁ e^{μθ} on the pulling side;
+//   - rotation lag under wall friction: grows with μ and with the square of the length.
 // Measurements use the rod's own elastic forces (rod_gradient), not the friction code.
 #include <gtest/gtest.h>
 
@@ -232,4 +233,33 @@ TEST(RodFriction, CapstanEulerEytelwein) {
   const double g = v / std::hypot(v, m.friction_velocity);
   EXPECT_NEAR(T1 / F, 1.0, 1e-3);
   EXPECT_NEAR(T2 / T1 / std::exp(m.friction_mu * g * kPi / 2), 1.0, 2e-3) << "T1 " << T1 << " T2 " << T2;
+}
+
+TEST(RodFriction, RotationLagGrowsWithLengthAndWallFriction) {
+  // Issue 3 item 4 with wall friction instead of viscous drag: the loaded wire of the
+  // spin test turned at ω (r ω = 10 v_s). In steady rotation the twist spring at node i
+  // (stiffness GJ/ℓ) carries the friction torque on every edge beyond it: τ = μ N r g per
+  // free edge (½τ from each end node), so with K = n_edges − held loaded springs the tip
+  // lags the first free edge by
+  //   Δθ = τ ℓ/GJ · K(K+1)/2   (∝ μ, and ∝ L² for a fixed spacing; measured within 6e-6).
+  double prev = 0.0;
+  for (auto [n_free, mu] : {std::pair{10, 0.1}, {20, 0.1}, {20, 0.3}}) {
+    RodModel m = clamped_wire(0.005 * n_free, n_free, kE, kR, kRho, 1e-3);
+    m.friction_mu = mu;
+    const double N = 1e-3, omega = 10 * m.friction_velocity / m.radius[0];
+    const double d = free_length(m);
+    const int held = sheath_held_nodes(m, d);
+    RodState s = make_rod_state(m, {d, 0.0});
+    ContactSet c(m.n_nodes);
+    alternating_load(m, held, N, c);
+    for (int k = 1; k <= 600; ++k) rod_step(m, s, {d, omega * k * m.dt}, &c);
+    const double lag = s.theta[static_cast<size_t>(held - 1)] - s.theta.back();
+    const double r = m.radius[0], vs = r * omega;
+    const double tau = mu * N * r * vs / std::hypot(vs, m.friction_velocity);
+    const int K = m.n_edges() - held;
+    const double expect = tau * m.rest_length[0] / m.GJ[0] * K * (K + 1) / 2.0;
+    EXPECT_NEAR(lag / expect, 1.0, 5e-5) << "n_free " << n_free << " mu " << mu;
+    EXPECT_GT(lag, prev);
+    prev = lag;
+  }
 }
