@@ -418,10 +418,18 @@ Eigen::Matrix<double, 6, 6> kappa_hessian(const Vec3& e0, const Vec3& e1, double
     gm(7) = 1.0;
     g8 += c * mt * gm;
     if (hess) {
-      const Mat3 P0 = Mat3::Identity() - t0 * t0.transpose();
-      const Mat3 P1 = Mat3::Identity() - t1 * t1.transpose();
-      const Mat3 dkg0 = (-2.0 * skew(t1) * P0 - kbg * (t1.transpose() * P0)) * (ichi * il0);
-      const Mat3 dkg1 = (2.0 * skew(t0) * P1 - kbg * (t0.transpose() * P1)) * (ichi * il1);
+      // dkg0 = (−2 [t1]× P0 − kbg t1ᵀ P0)/(χ ℓ0), P0 = I − t0 t0ᵀ, written as rank-one
+      // updates: [t1]× P0 = [t1]× − (t1 × t0) t0ᵀ and t1ᵀ P0 = (t1 − (t0·t1) t0)ᵀ
+      // (likewise dkg1 with 0 ↔ 1 and the opposite sign of the cross product term).
+      const double c01 = t0.dot(t1);
+      const Vec3 t1xt0 = t1.cross(t0);
+      const double s0 = ichi * il0, s1 = ichi * il1;
+      Mat3 dkg0 = (-2.0 * s0) * skew(t1);
+      dkg0.noalias() += ((2.0 * s0) * t1xt0) * t0.transpose();
+      dkg0.noalias() -= (s0 * kbg) * (t1 - c01 * t0).transpose();
+      Mat3 dkg1 = (2.0 * s1) * skew(t0);
+      dkg1.noalias() += ((2.0 * s1) * t1xt0) * t1.transpose();
+      dkg1.noalias() -= (s1 * kbg) * (t0 - c01 * t1).transpose();
       Eigen::Matrix<double, 6, 6> J;
       J.block<3, 3>(0, 0) = (0.5 * il0) * dkg0 - (0.5 * il0 * il0) * (kbg * t0.transpose());
       J.block<3, 3>(0, 3) = (0.5 * il0) * dkg1;
