@@ -259,11 +259,11 @@ struct EdgeGeom {
   const Vec3& t = (*g.t)[kk];
   const double eps = l / lb - 1.0;
   const Vec3 ge = EA * eps * t;
-  G.setZero();
+  G.head<7>().setZero();  // the sink reads the first 7 entries (dofs x_k, θ_k, x_{k+1})
   G.segment<3>(0) = -ge;
   G.segment<3>(4) = ge;
   if (hess) {
-    H.setZero();
+    H.topLeftCorner<7, 7>().setZero();
     const Mat3 tt = t * t.transpose();
     const Mat3 He = (EA / lb) * tt + (EA * eps / l) * (Mat3::Identity() - tt);
     H.block<3, 3>(0, 0) = He;
