@@ -78,7 +78,7 @@ void friction_stage(const Model& m, State& s) {
       const size_t e = side == 0 ? k - 1 : k;
       const double rad = r.radius[e];
       const double vsurf = rad * s.rod.omega[e];
-      s.spin_torque[e] += -0.5 * mu_fn * rad * vsurf / std::sqrt(vsurf * vsurf + vs * vs);
+      s.spin_torque[e] += -guidewire::spin_friction_share(k, Ne) * mu_fn * rad * vsurf / std::sqrt(vsurf * vsurf + vs * vs);
     }
   }
 }

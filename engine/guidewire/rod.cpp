@@ -843,14 +843,15 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
           for (int c = a; c < 3; ++c) Ax[w.index(base + a, base + c)] += h * cf * P(a, c);
         }
         // The same law on the wire's surface spin (surface speed r ω): torque on the
-        // adjacent edges, half each, τ = −½ μ|f_n| r (r ω⁺)/sqrt((r ω)² + v_s²).
+        // adjacent edges, half each (all of it for an end node's one edge: a tip in contact),
+        // τ = −share μ|f_n| r (r ω⁺)/sqrt((r ω)² + v_s²).
         for (int side = 0; side < 2; ++side) {
           if ((side == 0 && k == 0) || (side == 1 && k == Ne)) continue;
           const size_t ed = side == 0 ? k - 1 : k;
           if (4 * ed + 3 < kf) continue;  // prescribed edge angle
           const double r = m.radius[ed];
           const double vsurf = r * s.omega[ed];
-          const double cs = 0.5 * mu_fn * r * r / std::sqrt(vsurf * vsurf + vs * vs);
+          const double cs = spin_friction_share(k, Ne) * mu_fn * r * r / std::sqrt(vsurf * vsurf + vs * vs);
           b[4 * ed + 3] -= h * cs * s.omega[ed];
           Ax[w.index(static_cast<int>(4 * ed + 3), static_cast<int>(4 * ed + 3))] += h * cs;
         }

@@ -98,9 +98,16 @@ struct RodInput {
 // zero if the node touches no wall) from which regularised Coulomb friction is formed:
 //   f_t = −μ |f_i·n_i| v_t / sqrt(|v_t|² + v_s²),  v_t = (I − n nᵀ) v_i
 // (tangential force limited by μ|f_n|, smoothed by the velocity scale v_s), and the
-// same law on the wire's spin at its surface (torque on the adjacent edges). The step
+// same law on the wire's spin at its surface: torque on the adjacent edges, half to
+// each, all of it to the one edge of an end node (spin_friction_share). The step
 // takes it semi-implicitly, μ|f_n|/sqrt(|v_t|² + v_s²) from the start of the step times
 // the end-of-step velocity, so friction never does positive work.
+// Fraction of node k's spin-friction torque that goes to each of its adjacent edges:
+// ½ for an interior node, 1 for an end node (node 0 or n_edges), which has one edge.
+inline double spin_friction_share(std::size_t node, std::size_t n_edges) noexcept {
+  return node == 0 || node == n_edges ? 1.0 : 0.5;
+}
+
 struct ContactSet {
   std::vector<Vec3> force;
   std::vector<Mat3> stiffness;

@@ -117,8 +117,8 @@ TEST(RodFriction, SpinFrictionTorqueUnderKnownNormalLoad) {
   // The same loaded wire turned by the sheath at ω (surface speed r ω) with no axial
   // motion: in steady rotation the twist the sheath transmits balances the friction
   // torque μ N r (r ω)/sqrt((r ω)² + v_s²) per loaded node; each node's torque goes half
-  // to each adjacent edge, and the tip node has only one:
-  //   T = μ N r g(r ω) (n_loaded − ½).
+  // to each adjacent edge, and all of it to the tip node's one edge:
+  //   T = μ N r g(r ω) n_loaded.
   RodModel m = clamped_wire(0.05, 10, kE, kR, kRho, 1e-3);
   m.friction_mu = 0.2;
   const double N = 1e-3;
@@ -133,7 +133,7 @@ TEST(RodFriction, SpinFrictionTorqueUnderKnownNormalLoad) {
     for (int e = held - 1; e < m.n_edges(); ++e) ASSERT_NEAR(s.omega[static_cast<size_t>(e)], omega, 1e-6 * omega);
     const double r = m.radius[0], vs = r * omega;
     const double n_loaded = m.n_nodes - held;
-    const double expect = m.friction_mu * N * r * vs / std::hypot(vs, m.friction_velocity) * (n_loaded - 0.5);
+    const double expect = m.friction_mu * N * r * vs / std::hypot(vs, m.friction_velocity) * n_loaded;
     EXPECT_NEAR(sheath_reaction_torque(m, s, held) / expect, 1.0, 1e-6) << "omega " << omega;
   }
 }
@@ -239,9 +239,10 @@ TEST(RodFriction, RotationLagGrowsWithLengthAndWallFriction) {
   // Issue 3 item 4 with wall friction instead of viscous drag: the loaded wire of the
   // spin test turned at ω (r ω = 10 v_s). In steady rotation the twist spring at node i
   // (stiffness GJ/ℓ) carries the friction torque on every edge beyond it: τ = μ N r g per
-  // free edge (½τ from each end node), so with K = n_edges − held loaded springs the tip
-  // lags the first free edge by
-  //   Δθ = τ ℓ/GJ · K(K+1)/2   (∝ μ, and ∝ L² for a fixed spacing; measured within 6e-6).
+  // free edge (½τ from each end node) and ½τ more on the tip edge (the tip node's whole
+  // share), so with K = n_edges − held loaded springs, spring j from the tip carrying
+  // (j + ½)τ, the tip lags the first free edge by
+  //   Δθ = τ ℓ/GJ · Σ_{j=1..K} (j + ½) = τ ℓ/GJ · K(K+2)/2   (∝ μ, and ∝ L² for a fixed spacing).
   double prev = 0.0;
   for (auto [n_free, mu] : {std::pair{10, 0.1}, {20, 0.1}, {20, 0.3}}) {
     RodModel m = clamped_wire(0.005 * n_free, n_free, kE, kR, kRho, 1e-3);
@@ -257,7 +258,7 @@ TEST(RodFriction, RotationLagGrowsWithLengthAndWallFriction) {
     const double r = m.radius[0], vs = r * omega;
     const double tau = mu * N * r * vs / std::hypot(vs, m.friction_velocity);
     const int K = m.n_edges() - held;
-    const double expect = tau * m.rest_length[0] / m.GJ[0] * K * (K + 1) / 2.0;
+    const double expect = tau * m.rest_length[0] / m.GJ[0] * K * (K + 2) / 2.0;
     EXPECT_NEAR(lag / expect, 1.0, 5e-5) << "n_free " << n_free << " mu " << mu;
     EXPECT_GT(lag, prev);
     prev = lag;

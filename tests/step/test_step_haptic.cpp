@@ -166,15 +166,9 @@ TEST(StepHaptic, ClosedInsertionLoopsAgainstTheWallDoNotGainEnergy) {
 // spun at 20 rad/s (rω ≈ 9 v_s) the spin part of the feedback,
 // −τ_e (t_e·d) on the last edge, must equal μ N r sat (t_e·d).
 //
-// DISABLED: it fails by exactly a factor 2. rod.cpp (and step.cpp's
-// friction_stage, which duplicates it) give each node's spin friction "half
-// to each adjacent edge" and drop the missing side at the ends, so an end
-// node in contact — the tip pushed against a wall, the commonest contact —
-// produces only μ N r / 2 in the rod's dynamics and in the feedback alike.
-// The fix (an end node gives its whole share to its one edge) belongs in
-// rod.cpp with the same change in step.cpp (see the report); enable then.
-// (Checked: with the end nodes' share set to 1 in step.cpp alone, it passes.)
-TEST(StepHaptic, DISABLED_SpinFrictionTorqueOfTheTipAgainstTheCapIsMuNR) {
+// (This found the tip's spin friction halved: an end node gave only half its
+// torque to its one edge. rod.h's spin_friction_share now gives it all.)
+TEST(StepHaptic, SpinFrictionTorqueOfTheTipAgainstTheCapIsMuNR) {
   const Model& m = haptic_testing::capped_iliac_model();
   State s = make_state(m);
   for (int i = 1; i <= 1650; ++i) step(m, s, Input{0.01 * i * 1e-3, 0.0});  // 16.5 mm: the tip on the cap
