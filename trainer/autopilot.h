@@ -1,0 +1,210 @@
+// The autopilot (issue 6 item 3): a controller that takes the wire from the
+// entry to a scenario target the way a careful operator would — advance along
+// the vessel, slow down before a bifurcation, turn the angled tip into the
+// branch the path takes, feel for resistance, pull back and try again when the
+// tip goes the wrong way — and holds the tip at the target.
+//
+// What it reads (what a clinician has): the tip's position and the shape of
+// the distal wire (fluoroscopy: the rod's node positions and the material
+// frame of the shaped tip, i.e. which way the tip's bend points), the tip's
+// nearest centerline branch and arclength (the operator's reading of the image
+// against the roadmap: which vessel the tip is in and how far along), and the
+// axial force felt at the hand. It does not read contact internals, the wall
+// response or anything through the walls; its commands respect a hand's limits
+// (insertion speed ≤ 50 mm/s, rotation rate ≤ π rad/s) and are rate limited.
+//
+// Plan (constructor; may allocate, throws endo::InputError). The target point's
+// nearest centerline point gives the target branch; its parent chain up to the
+// root (which starts at the entry) is the branch path. Path coordinate σ:
+// centerline distance from the entry along the path (the arclength on a path
+// branch plus the arclengths at which the earlier path branches were left,
+// trainer/scenario_model.h centerline_path_length). Each change of path branch
+// is a junction J at σ_J (the parent point the child leaves from). At J the
+// steering direction D_J is the direction from the junction point to the
+// child's first centerline point outside the parent's lumen (distance ≥ the
+// parent's radius there), with its component along the parent's tangent
+// removed: where the tip's bend has to point to enter the child.
+//
+// Per step (next(); no allocation, no exception, deterministic):
+//   tip σ        from Output.tip_branch/tip_arclength when the branch is on the
+//                path; a branch off the path is measured as its depth beyond
+//                the path junction it leaves from (wrong branch when deeper
+//                than wrong_branch_depth).
+//   bend         measured bend direction b = m1 of the shaped tip's most curved
+//                edge (the rest curvature κ̄ = (κ, 0) bends the tangent towards
+//                m1, rod.h/device.h), projected on the plane ⊥ the shaft tangent
+//                t_s just proximal to the shaped tip; the rotation error
+//                e = atan2(t_s·(b × D), b·D) towards the junction's D (plus the
+//                retry offset).
+//   rotation     ω = clamp(rotation_gain · e, ±max_rotation_rate), integrated;
+//                the rate is further limited to rotation_acceleration. Lag: the
+//                gain is kept below 1/(the tip's torsional response time) and,
+//                when the commanded rotation leads the measured tip rotation
+//                by more than max_rotation_lead, the command waits for the tip.
+//   insertion    a speed profile: cruise_speed in a vessel, approach_speed
+//                within approach_distance (+ the parent's radius) of a junction
+//                and within final_distance of the target, 0 while the tip is
+//                misaligned by more than align_tolerance within align_distance
+//                (+ radius) of the junction; acceleration-limited.
+//   resistance   axial force above force_threshold, a stalled tip (the
+//                insertion advances stall_window but the tip's σ advances less
+//                than stall_ratio of it: the wire buckles) or a wrong branch:
+//                pull back retract_distance (to retract_distance before the
+//                junction for a wrong branch) at retract_speed and retry with
+//                the next rotation offset (0, +Δ, −Δ, +2Δ, −2Δ, … with Δ =
+//                retry_rotation_step).
+//   target       |tip − target| ≤ reach_fraction · success radius: stop, hold
+//                hold_time, finished. Gives up (finished, not reached) after
+//                give_up_time or max_retries retries.
+//   imaging      fluoroscopy on while the wire moves and fluoro_tail after;
+//                a contrast puff (contrast_puff_volume at contrast_rate) on
+//                entering the approach zone of each steering junction.
+#pragma once
+
+#include <cstddef>
+#include <numbers>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "engine/model.h"
+#include "trainer/controller.h"
+#include "trainer/scenario.h"
+
+namespace endo::trainer {
+
+struct AutopilotParams {
+  double cruise_speed = 0.015;         // m/s, insertion speed in a vessel (careful expert 5–20 mm/s)
+  double approach_speed = 0.006;       // m/s, near a junction and near the target
+  double retract_speed = 0.010;        // m/s, pulling back
+  double acceleration = 0.05;          // m/s², insertion speed changes at most this fast
+  double approach_distance = 0.020;    // m before a junction (beyond the parent's radius) to slow down and steer
+  double align_distance = 0.006;       // m before a junction (beyond the parent's radius): stop until aligned
+  double align_tolerance = 0.5;        // rad, |rotation error| allowed when passing a junction
+  double steer_min_angle = 0.35;       // rad, a junction is steered when the child leaves the parent's tangent by more
+  double final_distance = 0.015;       // m from the target: approach speed
+  double reach_fraction = 0.6;         // stop when |tip − target| ≤ this × the success radius
+  double hold_time = 1.0;              // s held at the target before finished()
+  double force_threshold = 0.6;        // N, axial force at the hand that stops the advance
+  double stall_window = 0.008;         // m of insertion over which the tip must progress
+  double stall_ratio = 0.25;           // minimum tip progress per insertion over the window
+  double wrong_branch_margin = 0.002;  // m: the tip is in a wrong branch when its nearest centerline
+                                       // branch is off the path and it is this far outside the path's lumen
+  double wrong_branch_dwell = 0.05;    // s the tip stays there before it counts
+  double centering_lookahead = 0.006;  // m ahead along the path the tip is aimed at in a vessel
+  double centering_band = 0.34;        // fraction of the radius: the tip is steered back to the
+                                       // centre when it is farther out than this (eq. 4's safe band ≈ 1/3)
+  double retract_distance = 0.010;     // m pulled back per retry
+  double retry_rotation_step = 0.6;    // rad, rotation offset between retries
+  int max_retries = 12;
+  double max_rotation_rate = std::numbers::pi / 2.0;  // rad/s (≤ π: a hand's limit)
+  double rotation_acceleration = 20.0;  // rad/s²
+  double rotation_gain = 2.5;          // 1/s, rotation rate per rad of error
+  double rotation_deadband = 0.08;     // rad, no rotation below this error
+  double max_rotation_lead = 1.5;      // rad the command may lead the tip's measured rotation
+  double give_up_time = 240.0;         // s
+  double fluoro_tail = 0.3;            // s fluoroscopy stays on after the wire stops
+  double contrast_puff_volume = 1e-6;  // m³ per steering junction (1 ml; 0: none)
+  double contrast_rate = 2e-6;         // m³/s (2 ml/s)
+};
+
+// Checks the ranges (hand limits included); throws endo::InputError naming the field.
+void check_autopilot_params(const AutopilotParams& params);
+
+// One change of branch along the planned path.
+struct PathJunction {
+  int parent = -1;                     // branch index the path leaves
+  int child = -1;                      // branch index it enters
+  double sigma = 0.0;                  // m, path coordinate of the junction point
+  double ostium_sigma = 0.0;           // m, σ of the child's first point outside the parent's lumen
+  Eigen::Vector3d point = Eigen::Vector3d::Zero();       // junction point (parent's centerline), m
+  Eigen::Vector3d tangent = Eigen::Vector3d::UnitZ();    // parent's direction of approach
+  Eigen::Vector3d steer = Eigen::Vector3d::Zero();       // D_J: unit, ⊥ tangent (zero when not steered)
+  double parent_radius = 0.0;          // m, r_p at the junction
+  double turn_angle = 0.0;             // rad, between the parent's approach and the child's direction
+  bool steered = false;                // turn_angle > steer_min_angle
+};
+
+// A point of the path polyline (the path branches' centerline points, each
+// parent cut at the point its path child leaves from).
+struct PathPoint {
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();  // m
+  double sigma = 0.0;                  // m
+  double radius = 0.0;                 // m
+};
+
+struct AutopilotPlan {
+  std::vector<int> branches;           // root … target branch
+  std::vector<double> offset;          // per path branch: σ of its arclength 0
+  std::vector<PathJunction> junctions;
+  std::vector<PathPoint> polyline;
+  int target_branch = -1;
+  double target_sigma = 0.0;           // m, σ of the target's nearest centerline point
+  Eigen::Vector3d target = Eigen::Vector3d::Zero();
+  double success_radius = 0.0;         // m
+};
+
+// Nearest point of the path polyline to x: σ, distance and interpolated radius.
+struct PathProjection {
+  double sigma = 0.0, distance = 0.0, radius = 0.0;
+  Eigen::Vector3d point = Eigen::Vector3d::Zero();
+};
+PathProjection project_on_path(const AutopilotPlan& plan, const Eigen::Vector3d& x) noexcept;
+// The polyline point at path coordinate σ (clamped to the path).
+Eigen::Vector3d path_point(const AutopilotPlan& plan, double sigma) noexcept;
+
+// The branch path from the entry to the target point's nearest centerline point.
+AutopilotPlan plan_path(const Model& model, const Eigen::Vector3d& target, double success_radius,
+                        const AutopilotParams& params = {});
+
+class Autopilot final : public Controller {
+ public:
+  enum class Phase { Advance, Align, Retract, Hold, Done, GaveUp };
+
+  Autopilot(const Model& model, const Scenario& scenario, std::size_t target_index = 0, AutopilotParams params = {});
+  Input next(const ControlContext& context, Aux& aux) noexcept override;
+  bool finished() const noexcept override { return phase_ == Phase::Done || phase_ == Phase::GaveUp; }
+  const char* source_name() const noexcept override { return "autopilot"; }
+
+  const AutopilotPlan& plan() const noexcept { return plan_; }
+  Phase phase() const noexcept { return phase_; }
+  bool reached() const noexcept { return phase_ == Phase::Hold || phase_ == Phase::Done; }
+  int retries() const noexcept { return retries_; }
+  double reach_time() const noexcept { return reach_time_; }  // s, NaN until reached
+
+  // The tip's bend direction (unit, ⊥ the shaft tangent; zero for a straight tip)
+  // and the shaft tangent just proximal to the shaped tip, from the rod state.
+  void tip_bend(const State& state, Eigen::Vector3d& bend, Eigen::Vector3d& shaft) const noexcept;
+
+ private:
+  // σ of the tip, or NaN when the tip is in a branch off the path; depth and
+  // the junction index it leaves the path at, for a branch off the path.
+  void start_retract(double to_sigma) noexcept;
+
+  const Model* model_;
+  AutopilotParams p_;
+  AutopilotPlan plan_;
+  std::vector<int> on_path_;           // per branch: index in plan_.branches or −1
+  int bend_edge_ = -1;                 // most curved edge of the shaped tip
+  int shaft_edge_ = -1;                // edge just proximal to the shaped tip
+  double dt_ = 1e-3;
+
+  Phase phase_ = Phase::Advance;
+  double insertion_ = 0.0, rotation_ = 0.0;
+  double speed_ = 0.0, rotation_rate_ = 0.0;
+  double retract_to_sigma_ = 0.0, retract_to_insertion_ = 0.0;
+  int retries_ = 0;
+  double offset_angle_ = 0.0;
+  double last_sigma_ = 0.0;
+  double wrong_since_ = -1.0;
+  double stall_insertion_ = 0.0, stall_sigma_ = 0.0;
+  double tip_angle_accum_ = 0.0, rotation_at_ref_ = 0.0;  // measured tip rotation vs command (lead limit)
+  Eigen::Vector3d last_bend_ = Eigen::Vector3d::Zero();
+  double hold_start_ = 0.0;
+  double reach_time_;
+  double last_motion_time_ = -1e9;
+  std::vector<unsigned char> puffed_;  // per junction
+  double puff_end_ = -1.0;
+};
+
+}  // namespace endo::trainer
