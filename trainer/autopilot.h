@@ -17,48 +17,58 @@
 // nearest centerline point gives the target branch; its parent chain up to the
 // root (which starts at the entry) is the branch path. Path coordinate σ:
 // centerline distance from the entry along the path (the arclength on a path
-// branch plus the arclengths at which the earlier path branches were left,
-// trainer/scenario_model.h centerline_path_length). Each change of path branch
-// is a junction J at σ_J (the parent point the child leaves from). At J the
-// steering direction D_J is the direction from the junction point to the
-// child's first centerline point outside the parent's lumen (distance ≥ the
-// parent's radius there), with its component along the parent's tangent
-// removed: where the tip's bend has to point to enter the child.
+// branch plus the arclengths at which the earlier path branches were left, as
+// trainer/scenario_model.h centerline_path_length). The path polyline is the
+// path branches' points, each parent cut where its path child leaves. Each
+// change of path branch is a junction J at σ_J (the parent point the child
+// leaves from). Extracted centerlines start a child at the parent's centre and
+// run inside the parent's lumen for a while, so the junction's ostium is the
+// child's first point at least the parent's radius r_J from the junction point
+// (σ_ost), and the ostium's level along the parent is σ_ost − r_J. The parent's
+// direction of approach t_J is from its point max(r_J, 5 mm) before J to J;
+// the steering direction D_J is the direction J → ostium with its component
+// along t_J removed: where the tip's bend has to point to enter the child.
+// A junction is steered when that direction turns by more than steer_min_angle.
 //
 // Per step (next(); no allocation, no exception, deterministic):
-//   tip σ        from Output.tip_branch/tip_arclength when the branch is on the
-//                path; a branch off the path is measured as its depth beyond
-//                the path junction it leaves from (wrong branch when deeper
-//                than wrong_branch_depth).
+//   tip σ        the tip node's nearest point on the path polyline (σ, distance
+//                d, interpolated radius r): where the image shows the tip on the
+//                roadmap.
+//   wrong branch the step's nearest centerline branch (Output.tip_branch) is off
+//                the path and d > r + wrong_branch_margin for wrong_branch_dwell:
+//                pull back to retract_distance before the ostium level.
 //   bend         measured bend direction b = m1 of the shaped tip's most curved
-//                edge (the rest curvature κ̄ = (κ, 0) bends the tangent towards
-//                m1, rod.h/device.h), projected on the plane ⊥ the shaft tangent
-//                t_s just proximal to the shaped tip; the rotation error
-//                e = atan2(t_s·(b × D), b·D) towards the junction's D (plus the
-//                retry offset).
-//   rotation     ω = clamp(rotation_gain · e, ±max_rotation_rate), integrated;
-//                the rate is further limited to rotation_acceleration. Lag: the
-//                gain is kept below 1/(the tip's torsional response time) and,
-//                when the commanded rotation leads the measured tip rotation
-//                by more than max_rotation_lead, the command waits for the tip.
-//   insertion    a speed profile: cruise_speed in a vessel, approach_speed
-//                within approach_distance (+ the parent's radius) of a junction
-//                and within final_distance of the target, 0 while the tip is
-//                misaligned by more than align_tolerance within align_distance
-//                (+ radius) of the junction; acceleration-limited.
-//   resistance   axial force above force_threshold, a stalled tip (the
-//                insertion advances stall_window but the tip's σ advances less
-//                than stall_ratio of it: the wire buckles) or a wrong branch:
-//                pull back retract_distance (to retract_distance before the
-//                junction for a wrong branch) at retract_speed and retry with
-//                the next rotation offset (0, +Δ, −Δ, +2Δ, −2Δ, … with Δ =
-//                retry_rotation_step).
+//                edge (the rest curvature κ̄ = (κ, 0) of device.h bends the
+//                tangent towards m1), projected on the plane ⊥ the shaft tangent
+//                t_s (the edge two nodes proximal to the shaped tip).
+//   rotation     towards D_J (plus the retry offset) within approach_distance of
+//                the next steered ostium level; elsewhere, when the tip is
+//                farther than centering_band·r from the path, towards the path
+//                point centering_lookahead ahead (the tip lifted off the wall);
+//                otherwise held. Error e = atan2(t_s·(b × D), b·D); rate
+//                clamp(rotation_gain·e, ±max_rotation_rate) outside a deadband,
+//                acceleration-limited. Lag: when the commanded rotation leads
+//                the tip's measured rotation by more than max_rotation_lead, the
+//                command waits for the tip.
+//   insertion    cruise_speed in a vessel, approach_speed near a steered ostium
+//                and within final_distance of the target, half the approach
+//                speed while the hand feels more than half the force threshold;
+//                stopped (Align) while misaligned by more than align_tolerance
+//                within align_distance of the ostium level; acceleration-limited.
+//   resistance   axial force above force_threshold or a stalled tip (the
+//                insertion advances stall_window, the tip's σ less than
+//                stall_ratio of it: the wire buckles) before the last junction:
+//                pull back retract_distance at retract_speed and retry with the
+//                next rotation offset (0, +Δ, −Δ, +2Δ, −2Δ, … with Δ =
+//                retry_rotation_step). A stalled tip past the last junction (in
+//                the target branch) ends the run (given up): pulling back there
+//                would lose the cannulation and pushing on only buckles the wire.
 //   target       |tip − target| ≤ reach_fraction · success radius: stop, hold
 //                hold_time, finished. Gives up (finished, not reached) after
 //                give_up_time or max_retries retries.
-//   imaging      fluoroscopy on while the wire moves and fluoro_tail after;
-//                a contrast puff (contrast_puff_volume at contrast_rate) on
-//                entering the approach zone of each steering junction.
+//   imaging      fluoroscopy on while the wire moves and fluoro_tail after; a
+//                contrast puff (contrast_puff_volume at contrast_rate) on
+//                entering the approach zone of each steered junction.
 #pragma once
 
 #include <cstddef>
@@ -78,8 +88,8 @@ struct AutopilotParams {
   double approach_speed = 0.006;       // m/s, near a junction and near the target
   double retract_speed = 0.010;        // m/s, pulling back
   double acceleration = 0.05;          // m/s², insertion speed changes at most this fast
-  double approach_distance = 0.020;    // m before a junction (beyond the parent's radius) to slow down and steer
-  double align_distance = 0.006;       // m before a junction (beyond the parent's radius): stop until aligned
+  double approach_distance = 0.020;    // m before the next ostium level to slow down and steer
+  double align_distance = 0.006;       // m before the ostium level: stop until aligned
   double align_tolerance = 0.5;        // rad, |rotation error| allowed when passing a junction
   double steer_min_angle = 0.35;       // rad, a junction is steered when the child leaves the parent's tangent by more
   double final_distance = 0.015;       // m from the target: approach speed
@@ -177,8 +187,6 @@ class Autopilot final : public Controller {
   void tip_bend(const State& state, Eigen::Vector3d& bend, Eigen::Vector3d& shaft) const noexcept;
 
  private:
-  // σ of the tip, or NaN when the tip is in a branch off the path; depth and
-  // the junction index it leaves the path at, for a branch off the path.
   void start_retract(double to_sigma) noexcept;
 
   const Model* model_;

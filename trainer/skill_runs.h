@@ -43,18 +43,22 @@ enum class SkillProfile { Careful, Jerky, WallHugging, Pushing };
 const char* skill_profile_name(SkillProfile profile);  // "careful", "novice_jerky", …
 inline constexpr SkillProfile kNoviceProfiles[] = {SkillProfile::Jerky, SkillProfile::WallHugging, SkillProfile::Pushing};
 
+// Defaults play every profile at the autopilot's mean pace (the jerky warp's
+// mean factor (min + max)/2 = 1.35 × its speed-up 1/1.35), so the time-based
+// safety metrics (wall contact, warning and dangerous time) compare what the
+// hand does, not how long it takes (docs/skill_separation.md shows both).
 struct SkillRunParams {
-  double careful_slowdown = 1.5;       // ×, time stretch of the careful replay
+  double careful_slowdown = 1.0;       // ×, time stretch of the careful replay
   double smoothing_window = 0.4;       // s, careful moving average
-  double jerky_speedup = 2.0;          // × mean playback speed
+  double jerky_speedup = 1.0 / 1.35;   // × playback speed (times the segment's factor)
   double jerky_min_factor = 0.2;       // playback speed factor range per segment
   double jerky_max_factor = 2.5;
   double jerky_segment = 0.3;          // s between abrupt speed changes
   double jerky_amplitude = 0.0015;     // m, insertion oscillation amplitude
   double jerky_frequency = 4.0;        // Hz
   double wall_rotation_offset = std::numbers::pi;  // rad
-  double wall_speedup = 1.5;           // ×
-  double push_speedup = 1.5;           // ×
+  double wall_speedup = 1.0;           // ×
+  double push_speedup = 1.0;           // ×
   double push_extra = 0.03;            // m beyond the deepest insertion of the profile
   double push_speed = 0.015;           // m/s
   double end_hold = 0.5;               // s

@@ -52,6 +52,7 @@ double max_insertion(const InputProfile& p) {
 TEST(SkillRuns, CarefulIsTheProfileSlowedDownAndSmoothed) {
   const auto base = synthetic_profile();
   SkillRunParams sp;
+  sp.careful_slowdown = 1.5;
   const InputProfile p = make_skill_profile(base, SkillProfile::Careful, 1, kDt, sp);
   expect_hand_limits(p);
   // Length: (N − 1)·1.5 + 1 steps, then the end hold.
@@ -87,8 +88,8 @@ TEST(SkillRuns, JerkyChangesSpeedAbruptlyAndOscillates) {
   const InputProfile careful = make_skill_profile(base, SkillProfile::Careful, 7, kDt, sp);
   EXPECT_GT(max_accel(p), 20.0);  // m/s²: a ≥ 20 mm/s speed jump within one step
   EXPECT_GT(max_accel(p), 5.0 * max_accel(careful));
-  // Mean speed-up ≈ jerky_speedup × mean factor (1.35): shorter than the base.
-  EXPECT_LT(p.inputs.size(), base.size());
+  // Mean pace = jerky_speedup × the mean factor (1.35) = 1: about the base's length.
+  EXPECT_NEAR(static_cast<double>(p.inputs.size()) / static_cast<double>(base.size()), 1.0, 0.25);
   // Same seed → same profile; another seed → another.
   const InputProfile again = make_skill_profile(base, SkillProfile::Jerky, 7, kDt, sp);
   ASSERT_EQ(again.inputs.size(), p.inputs.size());
