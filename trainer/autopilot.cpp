@@ -59,6 +59,7 @@ void check_autopilot_params(const AutopilotParams& p) {
   nonneg("approach_distance", p.approach_distance);
   nonneg("align_distance", p.align_distance);
   positive("align_tolerance", p.align_tolerance);
+  positive("align_timeout", p.align_timeout);
   nonneg("steer_min_angle", p.steer_min_angle);
   nonneg("final_distance", p.final_distance);
   if (!(p.reach_fraction > 0.0 && p.reach_fraction <= 1.0)) fail("reach_fraction", p.reach_fraction, "a value in (0, 1]");
@@ -344,10 +345,14 @@ Input Autopilot::next(const ControlContext& ctx, Aux& aux) noexcept {
         tip_angle_accum_ = 0.0;
       }
       if (approaching && phase_ == Phase::Advance && sigma > level - p_.align_distance &&
-          std::abs(error) > p_.align_tolerance)
+          std::abs(error) > p_.align_tolerance) {
         phase_ = Phase::Align;
-      else if (phase_ == Phase::Align && std::abs(error) <= 0.5 * p_.align_tolerance)
+        align_since_ = now;
+      } else if (phase_ == Phase::Align && std::abs(error) <= 0.5 * p_.align_tolerance) {
         phase_ = Phase::Advance;
+      } else if (phase_ == Phase::Align && now - align_since_ > p_.align_timeout) {
+        start_retract(level - p_.approach_distance);  // the tip does not turn here: try again from below
+      }
     }
   }
   if (!steering) {

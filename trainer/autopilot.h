@@ -54,7 +54,8 @@
 //                and within final_distance of the target, half the approach
 //                speed while the hand feels more than half the force threshold;
 //                stopped (Align) while misaligned by more than align_tolerance
-//                within align_distance of the ostium level; acceleration-limited.
+//                within align_distance of the ostium level (after align_timeout
+//                without success: pull back and retry); acceleration-limited.
 //   resistance   axial force above force_threshold or a stalled tip (the
 //                insertion advances stall_window, the tip's σ less than
 //                stall_ratio of it: the wire buckles) before the last junction:
@@ -91,6 +92,7 @@ struct AutopilotParams {
   double approach_distance = 0.020;    // m before the next ostium level to slow down and steer
   double align_distance = 0.006;       // m before the ostium level: stop until aligned
   double align_tolerance = 0.5;        // rad, |rotation error| allowed when passing a junction
+  double align_timeout = 3.0;          // s stopped for alignment before pulling back to retry
   double steer_min_angle = 0.35;       // rad, a junction is steered when the child leaves the parent's tangent by more
   double final_distance = 0.015;       // m from the target: approach speed
   double reach_fraction = 0.6;         // stop when |tip − target| ≤ this × the success radius
@@ -205,6 +207,7 @@ class Autopilot final : public Controller {
   double offset_angle_ = 0.0;
   double last_sigma_ = 0.0;
   double wrong_since_ = -1.0;
+  double align_since_ = 0.0;
   double stall_insertion_ = 0.0, stall_sigma_ = 0.0;
   double tip_angle_accum_ = 0.0, rotation_at_ref_ = 0.0;  // measured tip rotation vs command (lead limit)
   Eigen::Vector3d last_bend_ = Eigen::Vector3d::Zero();
