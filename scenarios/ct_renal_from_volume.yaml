@@ -39,8 +39,8 @@ entry:                            # distal right common iliac (femoral approach)
   direction: [0.604, -0.017, 0.797]
 
 targets:
-  - name: left_renal_hilum
-    point_mm: [62.0, 18.0, 40.0]
+  - name: left_renal_main        # ~15 mm past the ostium, as in renal_artery_cannulation
+    point_mm: [25.0, 5.5, 47.5]
     success_radius_mm: 4
 
 device:

@@ -6,8 +6,9 @@ id: renal_artery_cannulation
 title: Left renal artery cannulation (femoral approach)
 description: >
   Advance the guidewire from the right common iliac artery up the abdominal
-  aorta, find the left renal ostium at L1-L2 and cannulate the left renal
-  artery to its hilum without forcing the wire against the wall.
+  aorta, find the left renal ostium at L1-L2 and cannulate the main left
+  renal artery (the tip 15 mm past the ostium) without forcing the wire
+  against the wall.
 seed: 1
 
 anatomy:
@@ -35,8 +36,12 @@ grading:   # weights below the smallest vessel radius stay valid at junction kin
   w_d_mm: 1
 
 targets:
-  - name: left_renal_hilum
+  # The main renal artery ~15 mm past the ostium (x = 11 mm at the aortic wall),
+  # where a selective catheter is parked: a 0.035" wire alone does not turn its
+  # stiff core into the hilum (docs/skill_separation.md).
+  - name: left_renal_main
     branch: left_renal
+    point_mm: [25, 5.5, 47.5]
     success_radius_mm: 4
 
 device:
