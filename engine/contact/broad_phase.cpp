@@ -212,7 +212,7 @@ NearestFacet nearest_facet(const SpaceBoxes& boxes, const anatomy::Topology& top
 
 SegmentHit first_entering_crossing(const SpaceBoxes& boxes, const anatomy::Topology& topology,
                                    const std::vector<anatomy::Vec3>& vertices, const Vec3& s0,
-                                   const Vec3& s1) {
+                                   const Vec3& s1, std::span<const int> skip) {
   SegmentHit hit;
   if (!s0.allFinite() || !s1.allFinite()) {
     hit.ok = false;
@@ -233,6 +233,7 @@ SegmentHit first_entering_crossing(const SpaceBoxes& boxes, const anatomy::Topol
           const int f = boxes.facet_order[sz(i)];
           const anatomy::Facet& tri = topology.facet_vertices[sz(f)];
           if (!(facet_normal_unnormalised(topology, vertices, f).dot(d) > 0.0)) continue;  // not entering
+          if (std::find(skip.begin(), skip.end(), f) != skip.end()) continue;
           double t = 0.0;
           std::array<double, 3> w{};
           if (!segment_triangle(s0, s1, vertices[sz(tri[0])], vertices[sz(tri[1])], vertices[sz(tri[2])], 1e-9, &t,

@@ -23,6 +23,7 @@
 #pragma once
 
 #include <array>
+#include <span>
 #include <vector>
 
 #include "engine/anatomy/mesh.h"
@@ -80,9 +81,14 @@ struct SegmentHit {
 // facet normal, which points into the wall). Crossings out of the wall are
 // ignored. Facets meeting the segment within a relative barycentric margin of
 // 1e-9 count, so a segment through a shared edge or vertex is never missed.
+// Facets listed in `skip` are never reported: a segment starting on the wall
+// (a released SSP) lists the facets that contain its start, which its line
+// meets only there (t = 0, where rounding decides the sign of t); the caller
+// judges that start with the local geometry instead (proxy.cpp, the tangent
+// cone of the SSP's element).
 SegmentHit first_entering_crossing(const SpaceBoxes& boxes, const anatomy::Topology& topology,
                                    const std::vector<anatomy::Vec3>& vertices, const Vec3& s0,
-                                   const Vec3& s1);
+                                   const Vec3& s1, std::span<const int> skip = {});
 
 // Facets of every leaf whose box overlaps `query` (SAT), ascending, no repeats.
 // Allocates into `out` (bake time / relocalisation only).

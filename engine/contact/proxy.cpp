@@ -1,6 +1,7 @@
 #include "engine/contact/proxy.h"
 
 #include <cmath>
+#include <span>
 
 namespace endo::contact {
 
@@ -37,6 +38,49 @@ void feature_of(const anatomy::Topology& topo, int f, TriangleRegion region, Ele
   }
 }
 
+// An edge whose two facets' unit normals sum to less than this (its dihedral
+// within ~1e-6 rad of a complete fold: the facets lie on top of each other,
+// back to back) has no usable pseudonormal: the sum's direction is set by
+// rounding. carotids.stl has one (facets 662/780 of the repaired surface, a
+// flap folded flat over a T-junction, |n0 + n1| ≈ 1e-7).
+constexpr double kFoldNormalSum = 1e-6;
+
+bool is_fold(const Vec3& n0, const Vec3& n1) { return (n0 + n1).norm() < kFoldNormalSum; }
+
+Vec3 unit_normal(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, int f) {
+  const anatomy::Facet& t = topo.facet_vertices[sz(f)];
+  const Vec3 n = (v[sz(t[1])] - v[sz(t[0])]).cross(v[sz(t[2])] - v[sz(t[0])]);
+  const double len = n.norm();
+  return len > 0.0 ? Vec3(n / len) : Vec3::Zero();
+}
+
+// Facets f and g (neighbours) folded onto each other.
+bool folded(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, int f, int g) {
+  return is_fold(unit_normal(topo, v, f), unit_normal(topo, v, g));
+}
+
+// The facets of vertex `vertex`'s fan reachable from its facet f by turning
+// about the vertex without crossing a folded spoke (at most `cap`; fewer when
+// the fan is larger). Breadth first over spoke neighbours, in topology order.
+int fan_without_folds(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, int vertex, int f,
+                      int* out, int cap) {
+  int n = 0;
+  out[n++] = f;
+  for (int i = 0; i < n; ++i) {
+    const int q = out[i];
+    const anatomy::Facet& t = topo.facet_vertices[sz(q)];
+    for (int k = 0; k < 3; ++k) {
+      if (t[sz(k)] != vertex && t[sz((k + 1) % 3)] != vertex) continue;  // edge k not a spoke
+      const int g = topo.facet_neighbors[sz(q)][sz(k)];
+      if (g < 0 || folded(topo, v, q, g)) continue;
+      bool seen = false;
+      for (int j = 0; j < n; ++j) seen = seen || out[j] == g;
+      if (!seen && n < cap) out[n++] = g;
+    }
+  }
+  return n;
+}
+
 struct Walk {
   bool ok = false;
   int facet = -1;
@@ -62,7 +106,7 @@ Walk walk_to_nearest(const anatomy::Topology& topo, const std::vector<anatomy::V
     } else if (r <= static_cast<int>(TriangleRegion::Edge2)) {
       const int k = r - static_cast<int>(TriangleRegion::Edge0);
       const int g = topo.facet_neighbors[sz(f)][sz(k)];
-      if (g >= 0) {
+      if (g >= 0 && !folded(topo, v, f, g)) {  // a folded edge is not crossed (see is_fold)
         const TriangleClosest cg = closest_on_facet(topo, v, g, h);
         const double dg2 = (cg.point - h).squaredNorm();
         if (dg2 < d2 * kDecrease) {
@@ -78,8 +122,11 @@ Walk walk_to_nearest(const anatomy::Topology& topo, const std::vector<anatomy::V
       int best = -1;
       double best_d2 = d2 * kDecrease;
       TriangleClosest best_c;
-      for (int q : topo.facets_of_vertex(vertex)) {
-        if (q == f) continue;
+      constexpr int kFanCap = 64;
+      int fan[kFanCap];
+      const int fan_size = fan_without_folds(topo, v, vertex, f, fan, kFanCap);
+      for (int i = 1; i < fan_size; ++i) {
+        const int q = fan[i];
         const TriangleClosest cq = closest_on_facet(topo, v, q, h);
         const double dq2 = (cq.point - h).squaredNorm();
         if (dq2 < best_d2) {
@@ -136,11 +183,14 @@ void set_contact(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>
 }
 
 // Contact direction and penetration from the SSP, the HIP and the element.
+bool leaves_into_lumen(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, ElementKind kind,
+                       int element, const Vec3& d);
+
 void finish_contact(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, Proxy& p) {
   const Vec3 pn = element_pseudonormal(topo, v, p.kind, p.element);
   const Vec3 d = p.hip - p.ssp;
   const double len = d.norm();
-  if (len > 0.0 && pn.dot(d) >= 0.0) {
+  if (len > 0.0 && !leaves_into_lumen(topo, v, p.kind, p.element, d)) {
     p.normal = d / len;
     p.penetration = len;
   } else {
@@ -159,6 +209,135 @@ void go_free(Proxy& p, const Vec3& h) {
   p.hip = h;
   p.normal = Vec3::Zero();
   p.penetration = 0.0;
+}
+
+// The facets that contain the SSP of an element: facet f, the (one or two)
+// facets of an edge, the fan of a vertex. `buffer` holds the facet case.
+std::span<const int> incident_facets(const anatomy::Topology& topo, ElementKind kind, int element, int* buffer) {
+  switch (kind) {
+    case ElementKind::Facet:
+      buffer[0] = element;
+      return {buffer, 1};
+    case ElementKind::Edge: {
+      const auto& ef = topo.edge_facets[sz(element)];
+      return {ef.data(), ef[1] >= 0 ? size_t{2} : size_t{1}};
+    }
+    case ElementKind::Vertex:
+      return topo.facets_of_vertex(element);
+    case ElementKind::Free:
+      break;
+  }
+  return {};
+}
+
+// Conservative side test, sound for any element: the motion d leaves the SSP
+// into the lumen if it is on the lumen side of every incident facet's plane
+// (the intersection of the half-spaces lies in the lumen's tangent cone: the
+// closest point of s + d on the cone is on a facet, a spoke or the apex, and
+// each of their pseudonormals is a positive combination of the facet normals).
+bool into_lumen_of_all(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v,
+                       std::span<const int> facets, const Vec3& d) {
+  for (int f : facets) {
+    if (!(facet_unit_normal(topo, v, f).dot(d) < 0.0)) return false;
+  }
+  return true;
+}
+
+// Does the motion d (HIP − SSP) leave the SSP into the lumen? Judged on the
+// tangent cone of the SSP's element (its facet's plane; the two half-planes
+// of an edge; the infinite fan of a vertex): the closest point c of SSP + d
+// on that cone and the sign of (SSP + d − c)·pseudonormal of c's feature —
+// Bærentzen & Aanæs 2005 applied to the cone, which is exact for any embedded
+// cone, convex, concave or saddle. The element's own pseudonormal alone
+// (d·n < 0) is not: at a saddle vertex or a ridge d can be on the lumen side
+// of the pseudonormal and still go straight into an incident facet. Folded
+// edges (is_fold) use the conservative rule.
+bool leaves_into_lumen(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, ElementKind kind,
+                       int element, const Vec3& d) {
+  if (!(d.squaredNorm() > 0.0)) return false;
+  switch (kind) {
+    case ElementKind::Free:
+      return true;
+    case ElementKind::Facet: {
+      // A neighbour folded flat onto the facet (is_fold) holds the same
+      // points: the SSP must leave both.
+      const Vec3 n = facet_unit_normal(topo, v, element);
+      if (!(n.dot(d) < 0.0)) return false;
+      for (int g : topo.facet_neighbors[sz(element)]) {
+        if (g >= 0 && folded(topo, v, element, g) && !(facet_unit_normal(topo, v, g).dot(d) < 0.0)) return false;
+      }
+      return true;
+    }
+    case ElementKind::Edge: {
+      const auto& ev = topo.edge_vertices[sz(element)];
+      const auto& ef = topo.edge_facets[sz(element)];
+      const Vec3 a = v[sz(ev[0])];
+      const Vec3 e = (v[sz(ev[1])] - a).normalized();
+      const Vec3 n0 = facet_unit_normal(topo, v, ef[0]);
+      const Vec3 n1 = ef[1] >= 0 ? facet_unit_normal(topo, v, ef[1]) : Vec3::Zero();
+      if (ef[1] >= 0 && is_fold(n0, n1)) {
+        int buffer[1];
+        return into_lumen_of_all(topo, v, incident_facets(topo, kind, element, buffer), d);
+      }
+      // The edge line: distance² |d⊥|², pseudonormal n0 + n1 (n0 on a boundary).
+      const Vec3 d_perp = d - d.dot(e) * e;
+      double best = d_perp.squaredNorm();
+      double side = d_perp.dot(n0 + n1);
+      for (int i = 0; i < (ef[1] >= 0 ? 2 : 1); ++i) {
+        const int f = ef[sz(i)];
+        const Vec3& n = i == 0 ? n0 : n1;
+        const Vec3 w = v[sz(topo.opposite_vertex(f, element))] - a;  // into the facet's half-plane
+        const double dn = d.dot(n);
+        if ((d - dn * n).dot(w - w.dot(e) * e) > 0.0 && dn * dn < best) {
+          best = dn * dn;
+          side = dn;
+        }
+      }
+      return side < 0.0;
+    }
+    case ElementKind::Vertex: {
+      const Vec3 p = v[sz(element)];
+      // The apex: distance² |d|², the angle-weighted pseudonormal.
+      double best = d.squaredNorm();
+      double side = d.dot(vertex_pseudonormal(topo, v, element));
+      const auto spokes = topo.edges_of_vertex(element);
+      const auto others = topo.neighbors_of_vertex(element);
+      for (size_t i = 0; i < spokes.size(); ++i) {
+        const auto& ef = topo.edge_facets[sz(spokes[i])];
+        if (ef[1] >= 0 && is_fold(facet_unit_normal(topo, v, ef[0]), facet_unit_normal(topo, v, ef[1]))) {
+          return into_lumen_of_all(topo, v, topo.facets_of_vertex(element), d);
+        }
+        const Vec3 u = (v[sz(others[i])] - p).normalized();
+        const double du = d.dot(u);
+        if (!(du > 0.0)) continue;  // the ray's nearest point is the apex
+        const double dist2 = (d - du * u).squaredNorm();
+        if (dist2 < best) {
+          best = dist2;
+          side = (d - du * u).dot(edge_pseudonormal(topo, v, spokes[i]));
+        }
+      }
+      for (int f : topo.facets_of_vertex(element)) {
+        // The facet's infinite sector at the vertex: spokes a, b; the
+        // projection q of d is inside when q = α a + β b with α, β ≥ 0.
+        const anatomy::Facet& t = topo.facet_vertices[sz(f)];
+        const int k = topo.local_vertex(f, element);
+        const Vec3 a = v[sz(t[sz((k + 1) % 3)])] - p;
+        const Vec3 b = v[sz(t[sz((k + 2) % 3)])] - p;
+        const Vec3 n = facet_unit_normal(topo, v, f);
+        const double dn = d.dot(n);
+        const Vec3 q = d - dn * n;
+        const double ab = a.cross(b).dot(n);
+        const double alpha = q.cross(b).dot(n);
+        const double beta = a.cross(q).dot(n);
+        if (ab > 0.0 && alpha >= 0.0 && beta >= 0.0 && dn * dn < best) {
+          best = dn * dn;
+          side = dn;
+        }
+      }
+      return side < 0.0;
+    }
+  }
+  return false;
 }
 
 }  // namespace
@@ -229,9 +408,8 @@ ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<an
     return ProxyStatus::NeedsBroadPhase;
   }
   if (!element_valid(topology, proxy) || !proxy.ssp.allFinite()) return ProxyStatus::WalkFailed;
-  // Released before any walking: the HIP is on the lumen side of the element.
-  const Vec3 pn = element_pseudonormal(topology, lumen_vertices, proxy.kind, proxy.element);
-  if (pn.dot(hip - proxy.ssp) < 0.0) {
+  // Released before any walking: the motion leaves the SSP into the lumen.
+  if (leaves_into_lumen(topology, lumen_vertices, proxy.kind, proxy.element, hip - proxy.ssp)) {
     proxy.hip = hip;
     return ProxyStatus::NeedsBroadPhase;
   }
@@ -240,8 +418,9 @@ ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<an
   if (!w.ok) return ProxyStatus::WalkFailed;
   set_contact(topology, lumen_vertices, proxy, w.facet, w.closest, w.kind, w.element);
   proxy.hip = hip;
-  const Vec3 pn2 = element_pseudonormal(topology, lumen_vertices, proxy.kind, proxy.element);
-  if (pn2.dot(hip - proxy.ssp) < 0.0) return ProxyStatus::NeedsBroadPhase;
+  if (leaves_into_lumen(topology, lumen_vertices, proxy.kind, proxy.element, hip - proxy.ssp)) {
+    return ProxyStatus::NeedsBroadPhase;
+  }
   finish_contact(topology, lumen_vertices, proxy);
   return ProxyStatus::Contact;
 }
@@ -279,7 +458,6 @@ ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<an
     return ProxyStatus::Fault;
   }
   int hops = 0;
-  const double offset = params.release_offset * boxes.scale;
   auto relocalise = [&]() {
     proxy.hops = hops;
     if (!place_proxy(topology, lumen_vertices, boxes, proxy, hip)) {
@@ -298,11 +476,14 @@ ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<an
     }
     if (s == ProxyStatus::WalkFailed) return relocalise();
     // NeedsBroadPhase: move towards the HIP unless the segment enters the wall.
-    Vec3 start = proxy.ssp;
-    if (proxy.kind != ElementKind::Free) {
-      start -= offset * element_pseudonormal(topology, lumen_vertices, proxy.kind, proxy.element);
-    }
-    const SegmentHit hit = first_entering_crossing(boxes, topology, lumen_vertices, start, hip);
+    // A released SSP's segment starts exactly on the wall: the facets that
+    // contain the SSP meet its line only there, where the tangent-cone test
+    // has already judged it (it leaves into the lumen); every other facet is
+    // searched from t = 0.
+    int buffer[1];
+    const std::span<const int> own = incident_facets(topology, proxy.kind, proxy.element, buffer);
+    proxy.cast_from = proxy.ssp;
+    const SegmentHit hit = first_entering_crossing(boxes, topology, lumen_vertices, proxy.ssp, hip, own);
     ++proxy.casts;
     if (!hit.ok) return relocalise();
     if (hit.facet < 0) {

@@ -88,6 +88,7 @@ struct Proxy {
   // Diagnostics of the last update.
   int hops = 0;          // facets visited by the walk
   int casts = 0;         // broad-phase segment queries
+  Vec3 cast_from = Vec3::Zero();  // start of the last segment query (the SSP then)
   int relocalisations = 0;  // cumulative
   int faults = 0;           // cumulative
 };
@@ -95,10 +96,6 @@ struct Proxy {
 struct ProxyParams {
   int max_hops = 64;        // walk length bound per update
   int max_phases = 4;       // walk / cast alternations per update
-  // The released SSP is moved this far (× the lumen's bounding diagonal) into
-  // the lumen along its element's pseudonormal before the segment query, so the
-  // query starts strictly inside the lumen.
-  double release_offset = 1e-10;
   // A free SSP's safe ball is shrunk by this fraction.
   double ball_margin = 1e-6;
 };

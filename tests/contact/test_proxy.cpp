@@ -318,28 +318,41 @@ TEST(Proxy, NeverLeavesTheLumenAroundAnObstacle) {
 // judges every SSP against the capped surface (exact nearest point, sign by
 // the angle-weighted pseudonormal: the capped surface is closed and
 // consistently oriented). An SSP outside the capped lumen is
-//   - an exit through an outlet when the segment from its previous SSP
-//     (inside) to it crosses a cap: counted, and the walk restarts inside
+//   - an exit through an outlet when its last straight leg (below) crosses
+//     a cap: counted, and the walk restarts inside
 //     (outside the open surface, "inside" has no meaning, and the exterior is
 //     connected to the wall's far side);
 //   - otherwise a violation (it went through the wall).
 // 10⁶ moves: a Gaussian walk (σ = 0.2 mm, vessel radii 3–5 mm) with 1 %
 // uniform jumps in the bounding box grown by 10 %.
 //
-// DISABLED: it fails, and the defect is in engine/contact/proxy.cpp, not
-// here. Measured 2026-12-12 (seed 45): 14 episodes in 10⁶ moves (4,760 moves
-// outside, worst 37 mm), 132 legitimate outlet exits, no Fault. Every episode
-// begins with a contact SSP (on a facet, edge or vertex away from the cut
-// ends and the self-intersections) released towards a HIP far outside (after
-// a jump, or a walk step while the HIP is still far out): the segment from
-// the SSP to the HIP enters the wall at t ≈ 0 — through the SSP's own or an
-// adjacent facet, on the saddle-shaped (partly concave) wall of the
-// bifurcation — and first_entering_crossing, started release_offset
-// (1e-10 × diagonal) along the element's pseudonormal, does not see it, so
-// the SSP goes Free at the HIP, behind the wall. (Two episodes show no
-// crossing at all with a brute-force segment test either: the segment passes
-// through an edge of the wall, where a non-watertight triangle test misses
-// both facets.) Re-enable when the release path is fixed.
+// An SSP can reach a cut end's rim by walking along the wall (a far HIP: the
+// walk covers tens of mm in one update) and leave through the outlet from
+// there, so the exit test follows the SSP's last straight leg: from the start
+// of its segment query (Proxy::cast_from) when the update made one, else from
+// its previous position (a move inside its safe ball). Everything before that
+// leg is on the wall.
+//
+// History (2026-12-12, seed 45): this test was disabled with 14 episodes in
+// 10⁶ moves (4,760 moves outside, worst 37 mm). Ten were outlet exits judged
+// on the chord previous SSP → SSP instead of the last leg (the SSP had walked
+// 35–73 mm along the wall to a rim vertex or edge, then left through the cap:
+// no wall crossing on the leg). Four were real, all at one defect of the
+// surface: facet 780 (vertices 372, 430, 364 of the repaired mesh) is a flap
+// folded flat onto facet 662 (372, 364, 322) over a T-junction (vertex 430
+// lies on 662's edge 364–322; the repair's three self-intersections are
+// there). Across their shared edge the unit normals are opposite (|n0 + n1| ≈
+// 1e-7), so the edge's pseudonormal was rounding noise: the release test
+// d·pn < 0 freed an SSP held on that edge with the HIP 11–38 mm behind the
+// wall (d·n662 ≈ +0.9…+1.0, d·pn ≈ −0.003…−0.64), and the segment query,
+// started on the wall plane that 662 and 780 share, met nothing else. Seeds 51
+// and 54 showed the other way through the fold: the walk crossing from 662 to
+// the flap (or arriving on it from below) and releasing from 780's interior
+// while 662 lies 1e-12 m away. proxy.cpp now judges releases on the
+// element's tangent cone, never walks across a fold and releases from a fold
+// only with the HIP on the lumen side of both facets (see is_fold there).
+// With it: 0 violations for seeds 45–67 (23 × 10⁶ moves), 120–139 outlet
+// exits each.
 namespace {
 
 bool segment_crosses_triangle(const Vec3& s0, const Vec3& s1, const Vec3& a, const Vec3& b, const Vec3& c) {
@@ -360,7 +373,7 @@ bool segment_crosses_triangle(const Vec3& s0, const Vec3& s1, const Vec3& a, con
 
 }  // namespace
 
-TEST(Proxy, DISABLED_NeverLeavesTheLumenCarotidsWithOpenOutlets) {
+TEST(Proxy, NeverLeavesTheLumenCarotidsWithOpenOutlets) {
   const std::string path = std::string(ENDO_SHARED_DIR) + "/anatomy/carotids.stl";
   if (!std::filesystem::exists(path)) GTEST_SKIP() << "carotids.stl not found at " << path;
   anatomy::RepairOptions ro;
@@ -368,6 +381,21 @@ TEST(Proxy, DISABLED_NeverLeavesTheLumenCarotidsWithOpenOutlets) {
   const anatomy::RepairedSurface rep = anatomy::repair_surface(anatomy::import_surface(path, 1e-3), ro, "carotids.stl");
   ASSERT_EQ(rep.report.outlets.size(), 3u);
   const Lumen l = make_lumen(rep.mesh);
+  // The surface defect the walk meets: exactly one edge whose facets are
+  // folded flat onto each other (unit normals summing to < 1e-6).
+  int folds = 0;
+  for (int e = 0; e < l.topology.edge_count(); ++e) {
+    const auto& ef = l.topology.edge_facets[e];
+    if (ef[1] < 0) continue;
+    const double sum =
+        (facet_unit_normal(l.topology, l.mesh.vertices, ef[0]) + facet_unit_normal(l.topology, l.mesh.vertices, ef[1]))
+            .norm();
+    if (sum < 1e-6) {
+      ++folds;
+      std::printf("carotids: folded edge %d between facets %d and %d, |n0 + n1| = %.3g\n", e, ef[0], ef[1], sum);
+    }
+  }
+  EXPECT_EQ(folds, 1);
 
   // The oracle: the surface with its outlets capped.
   anatomy::TriangleMesh capped = rep.mesh;
@@ -445,7 +473,10 @@ TEST(Proxy, DISABLED_NeverLeavesTheLumenCarotidsWithOpenOutlets) {
     relocalised += s == ProxyStatus::Relocalised;
     const double d = signed_distance(p.ssp);
     if (d < -tol) {
-      if (crosses_a_cap(prev_ssp, p.ssp)) {
+      // The SSP's last straight leg: the segment query of this update when it
+      // made one (the SSP may first have walked along the wall, e.g. to a cut
+      // end's rim), else the move inside its safe ball.
+      if (crosses_a_cap(p.casts > 0 ? p.cast_from : prev_ssp, p.ssp)) {
         ++exits;  // out through a cut end: restart inside
         p = make_free_proxy(start);
         h = start;
