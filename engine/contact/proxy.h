@@ -20,15 +20,30 @@
 // Each move strictly decreases |SSP − HIP|, so the walk cannot cycle; it is cut
 // at ProxyParams::max_hops (then reported, see below). No global search.
 //
-// Release (back to Free): the HIP is on the lumen side of the element, tested
-// with the element's normal, the edge pseudonormal (sum of the two facet
-// normals) or the angle-weighted vertex pseudonormal (Bærentzen & Aanæs 2005,
-// "Signed distance computation using the angle weighted pseudonormal", IEEE
-// TVCG 11(3): the sign of (HIP − closest point)·pseudonormal is the side). A
-// released or free SSP moving to the HIP is checked by one segment query of the
-// broad phase (first contact), skipped while the HIP stays inside the free
-// proxy's safe ball (a ball around a point of the lumen with radius its
-// distance to the wall, which the segment cannot leave).
+// Release (back to Free): the motion d = HIP − SSP leaves the SSP into the
+// lumen, judged on the tangent cone of its element (the facet's plane, the
+// edge's two half-planes, the vertex's infinite fan): the closest point c of
+// SSP + d on that cone and the sign of (SSP + d − c)·pseudonormal of c's
+// feature (facet normal, edge pseudonormal = sum of the two facet normals, or
+// the angle-weighted vertex pseudonormal; Bærentzen & Aanæs 2005, "Signed
+// distance computation using the angle weighted pseudonormal", IEEE TVCG
+// 11(3)), exact on any embedded cone: convex, concave or saddle. (The sign of
+// d·pseudonormal alone is only right where the SSP is the point of the wall
+// nearest the HIP, i.e. after the walk, not before it.) The released SSP
+// then moves to the HIP unless one segment query of the broad phase, started
+// exactly at the SSP, finds the segment entering the wall (first contact);
+// the facets that contain the SSP are left out of it (its line meets them
+// only at its start, which the cone test judged). A free SSP's query is
+// skipped while the HIP stays inside its safe ball (a ball around a point of
+// the lumen with radius its distance to the wall, which the segment cannot
+// leave).
+//
+// Folded edges (two facets lying back to back, unit normals summing to less
+// than 1e-6: a defect of the surface, e.g. a flap folded flat over a
+// T-junction) have no usable pseudonormal. The walk does not cross them, and
+// an SSP on such an edge, on a vertex with such a spoke, or on a facet with a
+// folded neighbour leaves only when d is on the lumen side of every facet
+// concerned (conservative: the SSP stays on the wall rather than go through).
 //
 // Two entry points:
 //   - update_proxy(topology, vertices, proxy, hip): the topology walk alone.

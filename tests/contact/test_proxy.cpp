@@ -2,6 +2,7 @@
 #include <cmath>
 #include <cstring>
 #include <filesystem>
+#include <map>
 #include <string>
 #include <random>
 
@@ -303,6 +304,103 @@ TEST(Proxy, NeverLeavesTheLumenAroundAnObstacle) {
   EXPECT_EQ(r.violations, 0) << "worst " << r.worst;
   EXPECT_EQ(r.faults, 0);
   EXPECT_GT(r.contacts, 10000);
+}
+
+// Closed surface of a union of unit voxels (scaled by `size`), each voxel face
+// split into n × n squares of two triangles, normals out of the union. The
+// voxels must not meet only along an edge or at a corner (manifold).
+anatomy::TriangleMesh polycube(const std::vector<std::array<int, 3>>& cells, int n, double size) {
+  auto filled = [&](int x, int y, int z) {
+    for (const auto& c : cells)
+      if (c[0] == x && c[1] == y && c[2] == z) return true;
+    return false;
+  };
+  anatomy::TriangleMesh m;
+  std::map<std::array<long, 3>, int> index;  // lattice point (in 1/n) → vertex
+  auto vertex = [&](const std::array<long, 3>& q) {
+    const auto it = index.find(q);
+    if (it != index.end()) return it->second;
+    const int id = static_cast<int>(m.vertices.size());
+    m.vertices.emplace_back(size * q[0] / n, size * q[1] / n, size * q[2] / n);
+    index.emplace(q, id);
+    return id;
+  };
+  for (const auto& c : cells) {
+    for (int axis = 0; axis < 3; ++axis) {
+      for (int dir : {-1, 1}) {
+        std::array<int, 3> nb = c;
+        nb[axis] += dir;
+        if (filled(nb[0], nb[1], nb[2])) continue;
+        const int u = (axis + 1) % 3, w = (axis + 2) % 3;
+        for (int i = 0; i < n; ++i) {
+          for (int j = 0; j < n; ++j) {
+            auto corner = [&](int di, int dj) {
+              std::array<long, 3> q{};
+              q[axis] = static_cast<long>(c[axis]) * n + (dir > 0 ? n : 0);
+              q[u] = static_cast<long>(c[u]) * n + i + di;
+              q[w] = static_cast<long>(c[w]) * n + j + dj;
+              return vertex(q);
+            };
+            const int a = corner(0, 0), b = corner(1, 0), cc = corner(1, 1), d = corner(0, 1);
+            // (u, w, axis) is right-handed: a → b → cc is counter-clockwise about +axis.
+            if (dir > 0) {
+              m.facets.push_back({a, b, cc});
+              m.facets.push_back({a, cc, d});
+            } else {
+              m.facets.push_back({a, cc, b});
+              m.facets.push_back({a, d, cc});
+            }
+          }
+        }
+      }
+    }
+  }
+  return m;
+}
+
+TEST(Proxy, ReentrantCornerIsNotReleasedIntoTheWall) {
+  // An L-shaped lumen (voxels (0,0,0), (1,0,0), (0,1,0), a = 3 mm): the wall
+  // fills the wedge x > a, y > a below the top z = a. At the vertex v = (a, a, a)
+  // the top meets the reentrant edge: its angle-weighted pseudonormal is
+  // ∝ (π/2, π/2, 3π/2) (top 3π/2, each side π/2), so the motion
+  // d = (0.3, 0.3, −0.3) a has d·pn < 0 although it goes straight into the
+  // wedge. The tangent-cone test keeps the SSP on the wall; the god-object is
+  // the nearest wall point of the side faces x = a or y = a, at 0.3 a.
+  const double a = 3e-3;
+  const Lumen l = make_lumen(polycube({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}}, 2, a));
+  const Vec3 v(a, a, a);
+  const Vec3 pn = vertex_pseudonormal(l.topology, l.mesh.vertices, [&] {
+    for (int i = 0; i < static_cast<int>(l.mesh.vertices.size()); ++i)
+      if ((l.mesh.vertices[i] - v).norm() < 1e-12) return i;
+    return -1;
+  }());
+  EXPECT_LT((pn - Vec3(1, 1, 3).normalized()).norm(), 1e-12);
+  Proxy p = make_free_proxy(Vec3(0.5 * a, 0.5 * a, 0.5 * a));
+  ASSERT_EQ(move(l, p, v + Vec3(0, 0, 0.2 * a)), ProxyStatus::Contact);
+  ASSERT_EQ(p.kind, ElementKind::Vertex);
+  ASSERT_LT((p.ssp - v).norm(), 1e-15);
+  const Vec3 h = v + 0.3 * a * Vec3(1, 1, -1);
+  EXPECT_LT(pn.dot(h - p.ssp), 0.0);
+  EXPECT_EQ(move(l, p, h), ProxyStatus::Contact);
+  EXPECT_NEAR(p.penetration, 0.3 * a, 1e-15);
+  EXPECT_NEAR(std::min(p.ssp.x(), p.ssp.y()), a, 1e-15);
+  EXPECT_NEAR(std::max(p.ssp.x(), p.ssp.y()), 1.3 * a, 1e-15);
+  EXPECT_NEAR(p.ssp.z(), 0.7 * a, 1e-15);
+}
+
+TEST(Proxy, NeverLeavesTheLumenPolycube) {
+  // Reentrant edges, vertices where a reentrant edge meets a flat face, and
+  // a saddle vertex at (a, a, a) where three reentrant edges meet: a tripod of
+  // voxels, arms of two along x, y and z from the origin voxel.
+  const double a = 3e-3;
+  const Lumen l = make_lumen(
+      polycube({{0, 0, 0}, {1, 0, 0}, {2, 0, 0}, {0, 1, 0}, {0, 2, 0}, {0, 0, 1}, {0, 0, 2}}, 2, a));
+  const InvariantResult r = random_moves(l, Vec3::Constant(-0.5 * a), Vec3::Constant(3.5 * a),
+                                         Vec3(0.5 * a, 0.5 * a, 0.5 * a), 0.05 * a, 200000, 46, true);
+  EXPECT_EQ(r.violations, 0) << "worst " << r.worst;
+  EXPECT_EQ(r.faults, 0);
+  EXPECT_GT(r.contacts, 20000);
+  std::printf("polycube: %ld moves, %ld in contact, %ld relocalised\n", r.moves, r.contacts, r.relocalised);
 }
 
 // The invariant on a surface this project did not make: ../shared/anatomy/
