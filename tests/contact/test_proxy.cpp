@@ -13,6 +13,7 @@
 #include "engine/contact/geometry.h"
 #include "engine/contact/proxy.h"
 #include "tests/contact/contact_fixtures.h"
+#include "tests/step/step_fixtures.h"
 
 namespace endo::contact {
 namespace {
@@ -113,6 +114,31 @@ TEST(Geometry, ObbDistanceAndSegment) {
   EXPECT_TRUE(obb_segment_overlap(box, outside, box.center));
   EXPECT_FALSE(obb_segment_overlap(box, outside, outside + box.axes * Vec3(0.0, 3.0, 0.0)));
   EXPECT_TRUE(obb_segment_overlap(box, box.center + box.axes * Vec3(0.4, -3, 0), box.center + box.axes * Vec3(0.4, 3, 0)));
+}
+
+TEST(Geometry, FirstEnteringCrossingSkipsListedFacets) {
+  // Unit icosphere: the segment from the centre to twice a facet's centroid
+  // enters that facet at t = ½·|centroid|/|centroid| = 0.5; with the facet
+  // skipped nothing else is entered. From the centroid back through the centre
+  // to the far side, the only entering facet is the one hit on the far side;
+  // skipping the start facet does not change it.
+  const Lumen l = make_lumen(anatomy::fixtures::icosphere(2, 1.0));
+  const auto& V = l.mesh.vertices;
+  for (int f = 0; f < l.topology.facet_count(); f += 7) {
+    const auto& t = l.topology.facet_vertices[f];
+    const Vec3 c = (V[t[0]] + V[t[1]] + V[t[2]]) / 3.0;
+    const SegmentHit a = first_entering_crossing(l.boxes, l.topology, V, Vec3::Zero(), 2.0 * c);
+    ASSERT_EQ(a.facet, f);
+    EXPECT_NEAR(a.t, 0.5, 1e-12);
+    const int skip[1] = {f};
+    EXPECT_EQ(first_entering_crossing(l.boxes, l.topology, V, Vec3::Zero(), 2.0 * c, skip).facet, -1);
+    const SegmentHit b = first_entering_crossing(l.boxes, l.topology, V, c, -1.5 * c);
+    const SegmentHit bs = first_entering_crossing(l.boxes, l.topology, V, c, -1.5 * c, skip);
+    ASSERT_GE(b.facet, 0);
+    EXPECT_NE(b.facet, f);
+    EXPECT_EQ(bs.facet, b.facet);
+    EXPECT_EQ(bs.t, b.t);
+  }
 }
 
 constexpr double kK = 1000.0;  // coupling stiffness, N/m
@@ -401,6 +427,73 @@ TEST(Proxy, NeverLeavesTheLumenPolycube) {
   EXPECT_EQ(r.faults, 0);
   EXPECT_GT(r.contacts, 20000);
   std::printf("polycube: %ld moves, %ld in contact, %ld relocalised\n", r.moves, r.contacts, r.relocalised);
+}
+
+TEST(Proxy, NeverLeavesTheLumenRenalPhantom) {
+  // The baked small renal phantom (tests/step/step_fixtures.h: 0.8 mm, lumen
+  // decimated to 3000 facets, closed: capped branches). 10⁶ moves as for
+  // carotids.stl below; the oracle is the exact nearest lumen point with the
+  // pseudonormal sign, every SSP it calls outside confirmed by ray parity.
+  const anatomy::AnatomyModel& am = *step_testing::renal_anatomy();
+  const Lumen l = make_lumen(am.lumen);
+  auto outside_by = [&](const Vec3& x) {  // distance outside the lumen, 0 inside
+    const NearestFacet nf = nearest_facet(l.boxes, l.topology, l.mesh.vertices, x);
+    EXPECT_TRUE(nf.ok);
+    ElementKind kind = ElementKind::Facet;
+    int element = nf.facet;
+    using R = TriangleRegion;
+    if (nf.region == R::Edge0 || nf.region == R::Edge1 || nf.region == R::Edge2) {
+      kind = ElementKind::Edge;
+      element = l.topology.facet_edges[nf.facet][static_cast<int>(nf.region) - static_cast<int>(R::Edge0)];
+    } else if (nf.region != R::Interior) {
+      kind = ElementKind::Vertex;
+      element = l.topology.facet_vertices[nf.facet][static_cast<int>(nf.region) - static_cast<int>(R::Vertex0)];
+    }
+    const Vec3 n = element_pseudonormal(l.topology, l.mesh.vertices, kind, element);
+    return (x - nf.point).dot(n) > 0.0 ? nf.distance : 0.0;
+  };
+  Vec3 lo = l.mesh.vertices[0], hi = lo;
+  for (const Vec3& v : l.mesh.vertices) {
+    lo = lo.cwiseMin(v);
+    hi = hi.cwiseMax(v);
+  }
+  const Vec3 pad = 0.1 * (hi - lo);
+  lo -= pad;
+  hi += pad;
+  // Start on the middle point of the first centerline branch (in the lumen).
+  const auto& points = am.centerline.branches.front().points;
+  const Vec3 start = points[points.size() / 2].position;
+  ASSERT_EQ(outside_by(start), 0.0);
+  ASSERT_TRUE(testing::brute_inside(l.mesh, start));
+  std::mt19937_64 rng(47);
+  std::normal_distribution<double> g(0.0, 0.2e-3);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  Proxy p = make_free_proxy(start);
+  Vec3 h = start;
+  long contacts = 0, violations = 0, faults = 0, relocalised = 0;
+  double worst = 0.0;
+  const long count = 1000000;
+  for (long i = 0; i < count; ++i) {
+    if (u(rng) < 0.01) {
+      h = lo + Vec3(u(rng), u(rng), u(rng)).cwiseProduct(hi - lo);
+    } else {
+      h = (h + Vec3(g(rng), g(rng), g(rng))).cwiseMax(lo).cwiseMin(hi);
+    }
+    const ProxyStatus s = move(l, p, h);
+    contacts += s == ProxyStatus::Contact;
+    faults += s == ProxyStatus::Fault;
+    relocalised += s == ProxyStatus::Relocalised;
+    const double d = outside_by(p.ssp);
+    if (d > 1e-9 && !testing::brute_inside(l.mesh, p.ssp)) {
+      ++violations;
+      worst = std::max(worst, d);
+    }
+  }
+  EXPECT_EQ(violations, 0) << "worst " << worst << " m";
+  EXPECT_EQ(faults, 0);
+  EXPECT_GT(contacts, 100000);
+  std::printf("renal phantom (%zu facets): %ld moves, %ld in contact, %ld relocalised\n", l.mesh.facets.size(), count,
+              contacts, relocalised);
 }
 
 // The invariant on a surface this project did not make: ../shared/anatomy/
