@@ -296,6 +296,17 @@ bool leaves_into_lumen(const anatomy::Topology& topo, const std::vector<anatomy:
       return side < 0.0;
     }
     case ElementKind::Vertex: {
+      // d on the same side of every fan facet's plane decides at once (each
+      // feature's pseudonormal is a positive combination of those normals).
+      int below = 0, above = 0;
+      for (int f : topo.facets_of_vertex(element)) {
+        const double dn = facet_unit_normal(topo, v, f).dot(d);
+        below += dn < 0.0;
+        above += dn > 0.0;
+      }
+      const int fan_size = static_cast<int>(topo.facets_of_vertex(element).size());
+      if (below == fan_size) return true;
+      if (above == fan_size) return false;
       const Vec3 p = v[sz(element)];
       // The apex: distance² |d|², the angle-weighted pseudonormal.
       double best = d.squaredNorm();

@@ -542,7 +542,7 @@ TEST(Proxy, NeverLeavesTheLumenRenalPhantom) {
 // while 662 lies 1e-12 m away. proxy.cpp now judges releases on the
 // element's tangent cone, never walks across a fold and releases from a fold
 // only with the HIP on the lumen side of both facets (see is_fold there).
-// With it: 0 violations for seeds 45–67 (23 × 10⁶ moves), 120–139 outlet
+// With it: 0 violations for seeds 45–72 (28 × 10⁶ moves), 113–156 outlet
 // exits each.
 namespace {
 
