@@ -47,16 +47,9 @@ constexpr double kFoldNormalSum = 1e-6;
 
 bool is_fold(const Vec3& n0, const Vec3& n1) { return (n0 + n1).norm() < kFoldNormalSum; }
 
-Vec3 unit_normal(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, int f) {
-  const anatomy::Facet& t = topo.facet_vertices[sz(f)];
-  const Vec3 n = (v[sz(t[1])] - v[sz(t[0])]).cross(v[sz(t[2])] - v[sz(t[0])]);
-  const double len = n.norm();
-  return len > 0.0 ? Vec3(n / len) : Vec3::Zero();
-}
-
 // Facets f and g (neighbours) folded onto each other.
 bool folded(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, int f, int g) {
-  return is_fold(unit_normal(topo, v, f), unit_normal(topo, v, g));
+  return is_fold(facet_unit_normal(topo, v, f), facet_unit_normal(topo, v, g));
 }
 
 // The facets of vertex `vertex`'s fan reachable from its facet f by turning
@@ -182,10 +175,11 @@ void set_contact(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>
   (void)v;
 }
 
-// Contact direction and penetration from the SSP, the HIP and the element.
 bool leaves_into_lumen(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, ElementKind kind,
                        int element, const Vec3& d);
 
+// Contact direction and penetration from the SSP, the HIP and the element
+// (penetration |HIP − SSP| unless the motion leaves the SSP into the lumen).
 void finish_contact(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, Proxy& p) {
   const Vec3 pn = element_pseudonormal(topo, v, p.kind, p.element);
   const Vec3 d = p.hip - p.ssp;
