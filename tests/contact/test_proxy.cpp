@@ -2,6 +2,7 @@
 #include <cmath>
 #include <cstring>
 #include <filesystem>
+#include <map>
 #include <string>
 #include <random>
 
@@ -12,6 +13,7 @@
 #include "engine/contact/geometry.h"
 #include "engine/contact/proxy.h"
 #include "tests/contact/contact_fixtures.h"
+#include "tests/step/step_fixtures.h"
 
 namespace endo::contact {
 namespace {
@@ -112,6 +114,31 @@ TEST(Geometry, ObbDistanceAndSegment) {
   EXPECT_TRUE(obb_segment_overlap(box, outside, box.center));
   EXPECT_FALSE(obb_segment_overlap(box, outside, outside + box.axes * Vec3(0.0, 3.0, 0.0)));
   EXPECT_TRUE(obb_segment_overlap(box, box.center + box.axes * Vec3(0.4, -3, 0), box.center + box.axes * Vec3(0.4, 3, 0)));
+}
+
+TEST(Geometry, FirstEnteringCrossingSkipsListedFacets) {
+  // Unit icosphere: the segment from the centre to twice a facet's centroid
+  // enters that facet at t = ½·|centroid|/|centroid| = 0.5; with the facet
+  // skipped nothing else is entered. From the centroid back through the centre
+  // to the far side, the only entering facet is the one hit on the far side;
+  // skipping the start facet does not change it.
+  const Lumen l = make_lumen(anatomy::fixtures::icosphere(2, 1.0));
+  const auto& V = l.mesh.vertices;
+  for (int f = 0; f < l.topology.facet_count(); f += 7) {
+    const auto& t = l.topology.facet_vertices[f];
+    const Vec3 c = (V[t[0]] + V[t[1]] + V[t[2]]) / 3.0;
+    const SegmentHit a = first_entering_crossing(l.boxes, l.topology, V, Vec3::Zero(), 2.0 * c);
+    ASSERT_EQ(a.facet, f);
+    EXPECT_NEAR(a.t, 0.5, 1e-12);
+    const int skip[1] = {f};
+    EXPECT_EQ(first_entering_crossing(l.boxes, l.topology, V, Vec3::Zero(), 2.0 * c, skip).facet, -1);
+    const SegmentHit b = first_entering_crossing(l.boxes, l.topology, V, c, -1.5 * c);
+    const SegmentHit bs = first_entering_crossing(l.boxes, l.topology, V, c, -1.5 * c, skip);
+    ASSERT_GE(b.facet, 0);
+    EXPECT_NE(b.facet, f);
+    EXPECT_EQ(bs.facet, b.facet);
+    EXPECT_EQ(bs.t, b.t);
+  }
 }
 
 constexpr double kK = 1000.0;  // coupling stiffness, N/m
@@ -305,6 +332,170 @@ TEST(Proxy, NeverLeavesTheLumenAroundAnObstacle) {
   EXPECT_GT(r.contacts, 10000);
 }
 
+// Closed surface of a union of unit voxels (scaled by `size`), each voxel face
+// split into n × n squares of two triangles, normals out of the union. The
+// voxels must not meet only along an edge or at a corner (manifold).
+anatomy::TriangleMesh polycube(const std::vector<std::array<int, 3>>& cells, int n, double size) {
+  auto filled = [&](int x, int y, int z) {
+    for (const auto& c : cells)
+      if (c[0] == x && c[1] == y && c[2] == z) return true;
+    return false;
+  };
+  anatomy::TriangleMesh m;
+  std::map<std::array<long, 3>, int> index;  // lattice point (in 1/n) → vertex
+  auto vertex = [&](const std::array<long, 3>& q) {
+    const auto it = index.find(q);
+    if (it != index.end()) return it->second;
+    const int id = static_cast<int>(m.vertices.size());
+    m.vertices.emplace_back(size * q[0] / n, size * q[1] / n, size * q[2] / n);
+    index.emplace(q, id);
+    return id;
+  };
+  for (const auto& c : cells) {
+    for (int axis = 0; axis < 3; ++axis) {
+      for (int dir : {-1, 1}) {
+        std::array<int, 3> nb = c;
+        nb[axis] += dir;
+        if (filled(nb[0], nb[1], nb[2])) continue;
+        const int u = (axis + 1) % 3, w = (axis + 2) % 3;
+        for (int i = 0; i < n; ++i) {
+          for (int j = 0; j < n; ++j) {
+            auto corner = [&](int di, int dj) {
+              std::array<long, 3> q{};
+              q[axis] = static_cast<long>(c[axis]) * n + (dir > 0 ? n : 0);
+              q[u] = static_cast<long>(c[u]) * n + i + di;
+              q[w] = static_cast<long>(c[w]) * n + j + dj;
+              return vertex(q);
+            };
+            const int a = corner(0, 0), b = corner(1, 0), cc = corner(1, 1), d = corner(0, 1);
+            // (u, w, axis) is right-handed: a → b → cc is counter-clockwise about +axis.
+            if (dir > 0) {
+              m.facets.push_back({a, b, cc});
+              m.facets.push_back({a, cc, d});
+            } else {
+              m.facets.push_back({a, cc, b});
+              m.facets.push_back({a, d, cc});
+            }
+          }
+        }
+      }
+    }
+  }
+  return m;
+}
+
+TEST(Proxy, ReentrantCornerIsNotReleasedIntoTheWall) {
+  // An L-shaped lumen (voxels (0,0,0), (1,0,0), (0,1,0), a = 3 mm): the wall
+  // fills the wedge x > a, y > a below the top z = a. At the vertex v = (a, a, a)
+  // the top meets the reentrant edge: its angle-weighted pseudonormal is
+  // ∝ (π/2, π/2, 3π/2) (top 3π/2, each side π/2), so the motion
+  // d = (0.3, 0.3, −0.3) a has d·pn < 0 although it goes straight into the
+  // wedge. The tangent-cone test keeps the SSP on the wall; the god-object is
+  // the nearest wall point of the side faces x = a or y = a, at 0.3 a.
+  const double a = 3e-3;
+  const Lumen l = make_lumen(polycube({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}}, 2, a));
+  const Vec3 v(a, a, a);
+  const Vec3 pn = vertex_pseudonormal(l.topology, l.mesh.vertices, [&] {
+    for (int i = 0; i < static_cast<int>(l.mesh.vertices.size()); ++i)
+      if ((l.mesh.vertices[i] - v).norm() < 1e-12) return i;
+    return -1;
+  }());
+  EXPECT_LT((pn - Vec3(1, 1, 3).normalized()).norm(), 1e-12);
+  Proxy p = make_free_proxy(Vec3(0.5 * a, 0.5 * a, 0.5 * a));
+  ASSERT_EQ(move(l, p, v + Vec3(0, 0, 0.2 * a)), ProxyStatus::Contact);
+  ASSERT_EQ(p.kind, ElementKind::Vertex);
+  ASSERT_LT((p.ssp - v).norm(), 1e-15);
+  const Vec3 h = v + 0.3 * a * Vec3(1, 1, -1);
+  EXPECT_LT(pn.dot(h - p.ssp), 0.0);
+  EXPECT_EQ(move(l, p, h), ProxyStatus::Contact);
+  EXPECT_NEAR(p.penetration, 0.3 * a, 1e-15);
+  EXPECT_NEAR(std::min(p.ssp.x(), p.ssp.y()), a, 1e-15);
+  EXPECT_NEAR(std::max(p.ssp.x(), p.ssp.y()), 1.3 * a, 1e-15);
+  EXPECT_NEAR(p.ssp.z(), 0.7 * a, 1e-15);
+}
+
+TEST(Proxy, NeverLeavesTheLumenPolycube) {
+  // Reentrant edges, vertices where a reentrant edge meets a flat face, and
+  // a saddle vertex at (a, a, a) where three reentrant edges meet: a tripod of
+  // voxels, arms of two along x, y and z from the origin voxel.
+  const double a = 3e-3;
+  const Lumen l = make_lumen(
+      polycube({{0, 0, 0}, {1, 0, 0}, {2, 0, 0}, {0, 1, 0}, {0, 2, 0}, {0, 0, 1}, {0, 0, 2}}, 2, a));
+  const InvariantResult r = random_moves(l, Vec3::Constant(-0.5 * a), Vec3::Constant(3.5 * a),
+                                         Vec3(0.5 * a, 0.5 * a, 0.5 * a), 0.05 * a, 200000, 46, true);
+  EXPECT_EQ(r.violations, 0) << "worst " << r.worst;
+  EXPECT_EQ(r.faults, 0);
+  EXPECT_GT(r.contacts, 20000);
+  std::printf("polycube: %ld moves, %ld in contact, %ld relocalised\n", r.moves, r.contacts, r.relocalised);
+}
+
+TEST(Proxy, NeverLeavesTheLumenRenalPhantom) {
+  // The baked small renal phantom (tests/step/step_fixtures.h: 0.8 mm, lumen
+  // decimated to 3000 facets, closed: capped branches). 10⁶ moves as for
+  // carotids.stl below; the oracle is the exact nearest lumen point with the
+  // pseudonormal sign, every SSP it calls outside confirmed by ray parity.
+  const anatomy::AnatomyModel& am = *step_testing::renal_anatomy();
+  const Lumen l = make_lumen(am.lumen);
+  auto outside_by = [&](const Vec3& x) {  // distance outside the lumen, 0 inside
+    const NearestFacet nf = nearest_facet(l.boxes, l.topology, l.mesh.vertices, x);
+    EXPECT_TRUE(nf.ok);
+    ElementKind kind = ElementKind::Facet;
+    int element = nf.facet;
+    using R = TriangleRegion;
+    if (nf.region == R::Edge0 || nf.region == R::Edge1 || nf.region == R::Edge2) {
+      kind = ElementKind::Edge;
+      element = l.topology.facet_edges[nf.facet][static_cast<int>(nf.region) - static_cast<int>(R::Edge0)];
+    } else if (nf.region != R::Interior) {
+      kind = ElementKind::Vertex;
+      element = l.topology.facet_vertices[nf.facet][static_cast<int>(nf.region) - static_cast<int>(R::Vertex0)];
+    }
+    const Vec3 n = element_pseudonormal(l.topology, l.mesh.vertices, kind, element);
+    return (x - nf.point).dot(n) > 0.0 ? nf.distance : 0.0;
+  };
+  Vec3 lo = l.mesh.vertices[0], hi = lo;
+  for (const Vec3& v : l.mesh.vertices) {
+    lo = lo.cwiseMin(v);
+    hi = hi.cwiseMax(v);
+  }
+  const Vec3 pad = 0.1 * (hi - lo);
+  lo -= pad;
+  hi += pad;
+  // Start on the middle point of the first centerline branch (in the lumen).
+  const auto& points = am.centerline.branches.front().points;
+  const Vec3 start = points[points.size() / 2].position;
+  ASSERT_EQ(outside_by(start), 0.0);
+  ASSERT_TRUE(testing::brute_inside(l.mesh, start));
+  std::mt19937_64 rng(47);
+  std::normal_distribution<double> g(0.0, 0.2e-3);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  Proxy p = make_free_proxy(start);
+  Vec3 h = start;
+  long contacts = 0, violations = 0, faults = 0, relocalised = 0;
+  double worst = 0.0;
+  const long count = 1000000;
+  for (long i = 0; i < count; ++i) {
+    if (u(rng) < 0.01) {
+      h = lo + Vec3(u(rng), u(rng), u(rng)).cwiseProduct(hi - lo);
+    } else {
+      h = (h + Vec3(g(rng), g(rng), g(rng))).cwiseMax(lo).cwiseMin(hi);
+    }
+    const ProxyStatus s = move(l, p, h);
+    contacts += s == ProxyStatus::Contact;
+    faults += s == ProxyStatus::Fault;
+    relocalised += s == ProxyStatus::Relocalised;
+    const double d = outside_by(p.ssp);
+    if (d > 1e-9 && !testing::brute_inside(l.mesh, p.ssp)) {
+      ++violations;
+      worst = std::max(worst, d);
+    }
+  }
+  EXPECT_EQ(violations, 0) << "worst " << worst << " m";
+  EXPECT_EQ(faults, 0);
+  EXPECT_GT(contacts, 100000);
+  std::printf("renal phantom (%zu facets): %ld moves, %ld in contact, %ld relocalised\n", l.mesh.facets.size(), count,
+              contacts, relocalised);
+}
+
 // The invariant on a surface this project did not make: ../shared/anatomy/
 // carotids.stl (SOFA BeamAdapter's carotid bifurcation, mm, three open cut
 // ends, three self-intersecting facet pairs at the bifurcation: repaired with
@@ -318,28 +509,41 @@ TEST(Proxy, NeverLeavesTheLumenAroundAnObstacle) {
 // judges every SSP against the capped surface (exact nearest point, sign by
 // the angle-weighted pseudonormal: the capped surface is closed and
 // consistently oriented). An SSP outside the capped lumen is
-//   - an exit through an outlet when the segment from its previous SSP
-//     (inside) to it crosses a cap: counted, and the walk restarts inside
+//   - an exit through an outlet when its last straight leg (below) crosses
+//     a cap: counted, and the walk restarts inside
 //     (outside the open surface, "inside" has no meaning, and the exterior is
 //     connected to the wall's far side);
 //   - otherwise a violation (it went through the wall).
 // 10⁶ moves: a Gaussian walk (σ = 0.2 mm, vessel radii 3–5 mm) with 1 %
 // uniform jumps in the bounding box grown by 10 %.
 //
-// DISABLED: it fails, and the defect is in engine/contact/proxy.cpp, not
-// here. Measured 2026-12-12 (seed 45): 14 episodes in 10⁶ moves (4,760 moves
-// outside, worst 37 mm), 132 legitimate outlet exits, no Fault. Every episode
-// begins with a contact SSP (on a facet, edge or vertex away from the cut
-// ends and the self-intersections) released towards a HIP far outside (after
-// a jump, or a walk step while the HIP is still far out): the segment from
-// the SSP to the HIP enters the wall at t ≈ 0 — through the SSP's own or an
-// adjacent facet, on the saddle-shaped (partly concave) wall of the
-// bifurcation — and first_entering_crossing, started release_offset
-// (1e-10 × diagonal) along the element's pseudonormal, does not see it, so
-// the SSP goes Free at the HIP, behind the wall. (Two episodes show no
-// crossing at all with a brute-force segment test either: the segment passes
-// through an edge of the wall, where a non-watertight triangle test misses
-// both facets.) Re-enable when the release path is fixed.
+// An SSP can reach a cut end's rim by walking along the wall (a far HIP: the
+// walk covers tens of mm in one update) and leave through the outlet from
+// there, so the exit test follows the SSP's last straight leg: from the start
+// of its segment query (Proxy::cast_from) when the update made one, else from
+// its previous position (a move inside its safe ball). Everything before that
+// leg is on the wall.
+//
+// History (2026-12-12, seed 45): this test was disabled with 14 episodes in
+// 10⁶ moves (4,760 moves outside, worst 37 mm). Ten were outlet exits judged
+// on the chord previous SSP → SSP instead of the last leg (the SSP had walked
+// 35–73 mm along the wall to a rim vertex or edge, then left through the cap:
+// no wall crossing on the leg). Four were real, all at one defect of the
+// surface: facet 780 (vertices 372, 430, 364 of the repaired mesh) is a flap
+// folded flat onto facet 662 (372, 364, 322) over a T-junction (vertex 430
+// lies on 662's edge 364–322; the repair's three self-intersections are
+// there). Across their shared edge the unit normals are opposite (|n0 + n1| ≈
+// 1e-7), so the edge's pseudonormal was rounding noise: the release test
+// d·pn < 0 freed an SSP held on that edge with the HIP 11–38 mm behind the
+// wall (d·n662 ≈ +0.9…+1.0, d·pn ≈ −0.003…−0.64), and the segment query,
+// started on the wall plane that 662 and 780 share, met nothing else. Seeds 51
+// and 54 showed the other way through the fold: the walk crossing from 662 to
+// the flap (or arriving on it from below) and releasing from 780's interior
+// while 662 lies 1e-12 m away. proxy.cpp now judges releases on the
+// element's tangent cone, never walks across a fold and releases from a fold
+// only with the HIP on the lumen side of both facets (see is_fold there).
+// With it: 0 violations for seeds 45–72 (28 × 10⁶ moves), 113–156 outlet
+// exits each.
 namespace {
 
 bool segment_crosses_triangle(const Vec3& s0, const Vec3& s1, const Vec3& a, const Vec3& b, const Vec3& c) {
@@ -360,7 +564,7 @@ bool segment_crosses_triangle(const Vec3& s0, const Vec3& s1, const Vec3& a, con
 
 }  // namespace
 
-TEST(Proxy, DISABLED_NeverLeavesTheLumenCarotidsWithOpenOutlets) {
+TEST(Proxy, NeverLeavesTheLumenCarotidsWithOpenOutlets) {
   const std::string path = std::string(ENDO_SHARED_DIR) + "/anatomy/carotids.stl";
   if (!std::filesystem::exists(path)) GTEST_SKIP() << "carotids.stl not found at " << path;
   anatomy::RepairOptions ro;
@@ -368,6 +572,21 @@ TEST(Proxy, DISABLED_NeverLeavesTheLumenCarotidsWithOpenOutlets) {
   const anatomy::RepairedSurface rep = anatomy::repair_surface(anatomy::import_surface(path, 1e-3), ro, "carotids.stl");
   ASSERT_EQ(rep.report.outlets.size(), 3u);
   const Lumen l = make_lumen(rep.mesh);
+  // The surface defect the walk meets: exactly one edge whose facets are
+  // folded flat onto each other (unit normals summing to < 1e-6).
+  int folds = 0;
+  for (int e = 0; e < l.topology.edge_count(); ++e) {
+    const auto& ef = l.topology.edge_facets[e];
+    if (ef[1] < 0) continue;
+    const double sum =
+        (facet_unit_normal(l.topology, l.mesh.vertices, ef[0]) + facet_unit_normal(l.topology, l.mesh.vertices, ef[1]))
+            .norm();
+    if (sum < 1e-6) {
+      ++folds;
+      std::printf("carotids: folded edge %d between facets %d and %d, |n0 + n1| = %.3g\n", e, ef[0], ef[1], sum);
+    }
+  }
+  EXPECT_EQ(folds, 1);
 
   // The oracle: the surface with its outlets capped.
   anatomy::TriangleMesh capped = rep.mesh;
@@ -445,7 +664,10 @@ TEST(Proxy, DISABLED_NeverLeavesTheLumenCarotidsWithOpenOutlets) {
     relocalised += s == ProxyStatus::Relocalised;
     const double d = signed_distance(p.ssp);
     if (d < -tol) {
-      if (crosses_a_cap(prev_ssp, p.ssp)) {
+      // The SSP's last straight leg: the segment query of this update when it
+      // made one (the SSP may first have walked along the wall, e.g. to a cut
+      // end's rim), else the move inside its safe ball.
+      if (crosses_a_cap(p.casts > 0 ? p.cast_from : prev_ssp, p.ssp)) {
         ++exits;  // out through a cut end: restart inside
         p = make_free_proxy(start);
         h = start;
