@@ -134,7 +134,12 @@ CREATE TABLE IF NOT EXISTS sessions (
   status TEXT NOT NULL CHECK (status IN ('running', 'complete', 'incomplete', 'failed')),
   writer_host TEXT NOT NULL,
   writer_pid INTEGER NOT NULL,
-  writer_start INTEGER NOT NULL);
+  writer_start INTEGER NOT NULL,
+  scenario_path TEXT,                     -- version 2 on
+  input_detail TEXT,
+  target_index INTEGER,
+  final_digest TEXT,                      -- state_digest after the last step, 16 hex digits
+  message TEXT);
 CREATE TABLE IF NOT EXISTS sample_batches (
   session_id INTEGER NOT NULL REFERENCES sessions(id),
   batch INTEGER NOT NULL,
@@ -262,6 +267,7 @@ SessionDatabase::SessionDatabase(const std::string& path, const Options& options
       throw InputError(path_, "schema version " + std::to_string(version),
                        "version ≤ " + std::to_string(kRecorderSchemaVersion) + " (the database was written by a newer endotrainer)");
     exec("BEGIN IMMEDIATE");
+    if (version == 1) migrate_from_v1();
     exec(kSchema);
     exec(("PRAGMA user_version = " + std::to_string(kRecorderSchemaVersion)).c_str());
     exec("COMMIT");
@@ -287,6 +293,22 @@ void SessionDatabase::exec(const char* sql) {
   }
 }
 
+// Version 1 → 2: the columns `sessions` gained (inside the open's transaction).
+void SessionDatabase::migrate_from_v1() {
+  bool have_sessions = false;
+  {
+    Stmt s(db_, "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'sessions'", path_);
+    have_sessions = sqlite3_step(s) == SQLITE_ROW;
+  }
+  if (!have_sessions) return;  // kSchema creates the version-2 table
+  for (const char* sql : {"ALTER TABLE sessions ADD COLUMN scenario_path TEXT",
+                          "ALTER TABLE sessions ADD COLUMN input_detail TEXT",
+                          "ALTER TABLE sessions ADD COLUMN target_index INTEGER",
+                          "ALTER TABLE sessions ADD COLUMN final_digest TEXT",
+                          "ALTER TABLE sessions ADD COLUMN message TEXT"})
+    exec(sql);
+}
+
 void SessionDatabase::recover_dead_sessions() {
   const std::string host = host_name();
   std::vector<std::int64_t> dead;
@@ -302,7 +324,10 @@ void SessionDatabase::recover_dead_sessions() {
   }
   if (dead.empty()) return;
   exec("BEGIN IMMEDIATE");
-  Stmt u(db_, "UPDATE sessions SET status = 'incomplete' WHERE id = ? AND status = 'running'", path_);
+  Stmt u(db_,
+         "UPDATE sessions SET status = 'incomplete', message = 'the recording process ended without finishing it' "
+         "WHERE id = ? AND status = 'running'",
+         path_);
   for (std::int64_t id : dead) {
     sqlite3_bind_int64(u, 1, id);
     if (sqlite3_step(u) != SQLITE_DONE) {
@@ -335,7 +360,9 @@ std::vector<SessionInfo> SessionDatabase::sessions() {
          "SELECT s.id, COALESCE(s.trainee_id, 0), s.scenario_id, s.scenario_digest, s.seed, s.input_source, "
          "s.sample_period_s, s.started_utc, COALESCE(s.ended_utc, ''), s.status, "
          "(SELECT COUNT(*) FROM sample_batches b WHERE b.session_id = s.id), "
-         "(SELECT COALESCE(SUM(sample_count), 0) FROM sample_batches b WHERE b.session_id = s.id) "
+         "(SELECT COALESCE(SUM(sample_count), 0) FROM sample_batches b WHERE b.session_id = s.id), "
+         "COALESCE(s.scenario_path, ''), COALESCE(s.input_detail, ''), COALESCE(s.target_index, 0), "
+         "COALESCE(s.final_digest, ''), COALESCE(s.message, '') "
          "FROM sessions s ORDER BY s.id",
          path_);
   while (sqlite3_step(s) == SQLITE_ROW) {
@@ -352,6 +379,15 @@ std::vector<SessionInfo> SessionDatabase::sessions() {
     i.status = parse_status(column_text(s, 9));
     i.batches = sqlite3_column_int64(s, 10);
     i.samples = sqlite3_column_int64(s, 11);
+    i.scenario_path = column_text(s, 12);
+    i.input_detail = column_text(s, 13);
+    i.target_index = sqlite3_column_int64(s, 14);
+    const std::string digest = column_text(s, 15);
+    if (!digest.empty()) {
+      i.has_final_digest = true;
+      i.final_digest = std::stoull(digest, nullptr, 16);
+    }
+    i.message = column_text(s, 16);
     out.push_back(std::move(i));
   }
   return out;
@@ -527,7 +563,8 @@ SessionWriter::SessionWriter(SessionDatabase& db, const SessionStart& start, con
   {
     Stmt s(h,
            "INSERT INTO sessions (trainee_id, scenario_id, scenario_digest, seed, input_source, sample_period_s, "
-           "started_utc, status, writer_host, writer_pid, writer_start) VALUES (?, ?, ?, ?, ?, ?, ?, 'running', ?, ?, ?)",
+           "started_utc, status, writer_host, writer_pid, writer_start, scenario_path, input_detail, target_index) "
+           "VALUES (?, ?, ?, ?, ?, ?, ?, 'running', ?, ?, ?, ?, ?, ?)",
            where);
     char digest[17];
     std::snprintf(digest, sizeof digest, "%016llx", static_cast<unsigned long long>(start.scenario_digest));
@@ -544,6 +581,9 @@ SessionWriter::SessionWriter(SessionDatabase& db, const SessionStart& start, con
     sqlite3_bind_text(s, 8, host.c_str(), -1, SQLITE_TRANSIENT);
     sqlite3_bind_int64(s, 9, pid);
     sqlite3_bind_int64(s, 10, process_stamp(pid).start);
+    sqlite3_bind_text(s, 11, start.scenario_path.c_str(), -1, SQLITE_TRANSIENT);
+    sqlite3_bind_text(s, 12, start.input_detail.c_str(), -1, SQLITE_TRANSIENT);
+    sqlite3_bind_int64(s, 13, start.target_index);
     if (sqlite3_step(s) != SQLITE_DONE) throw InputError(where, std::string("SQLite: ") + sqlite3_errmsg(h), "a writable session database");
     session_ = sqlite3_last_insert_rowid(h);
   }
@@ -568,7 +608,10 @@ SessionWriter::SessionWriter(SessionDatabase& db, const SessionStart& start, con
 SessionWriter::~SessionWriter() {
   if (!finished_) {
     try {
-      finish(SessionStatus::Incomplete);
+      SessionEnd end;
+      end.status = SessionStatus::Incomplete;
+      end.message = "the recording stopped without finishing the session";
+      finish(end);
     } catch (...) {
       // A destructor must not throw; the next open marks the session incomplete.
     }
@@ -626,13 +669,26 @@ void SessionWriter::commit() {
 }
 
 void SessionWriter::finish(SessionStatus status) {
+  SessionEnd end;
+  end.status = status;
+  finish(end);
+}
+
+void SessionWriter::finish(const SessionEnd& end) {
   if (finished_) return;
   flush();
-  Stmt s(db_.handle(), "UPDATE sessions SET status = ?, ended_utc = ? WHERE id = ?", db_.path());
+  Stmt s(db_.handle(), "UPDATE sessions SET status = ?, ended_utc = ?, final_digest = ?, message = ? WHERE id = ?",
+         db_.path());
   const std::string now = utc_now();
-  sqlite3_bind_text(s, 1, session_status_name(status), -1, SQLITE_STATIC);
+  char digest[17];
+  std::snprintf(digest, sizeof digest, "%016llx", static_cast<unsigned long long>(end.final_digest));
+  sqlite3_bind_text(s, 1, session_status_name(end.status), -1, SQLITE_STATIC);
   sqlite3_bind_text(s, 2, now.c_str(), -1, SQLITE_TRANSIENT);
-  sqlite3_bind_int64(s, 3, session_);
+  if (end.has_final_digest) sqlite3_bind_text(s, 3, digest, -1, SQLITE_TRANSIENT);
+  else sqlite3_bind_null(s, 3);
+  if (end.message.empty()) sqlite3_bind_null(s, 4);
+  else sqlite3_bind_text(s, 4, end.message.c_str(), -1, SQLITE_TRANSIENT);
+  sqlite3_bind_int64(s, 5, session_);
   if (sqlite3_step(s) != SQLITE_DONE)
     throw InputError(db_.path(), std::string("SQLite: ") + sqlite3_errmsg(db_.handle()), "a writable session database");
   finished_ = true;

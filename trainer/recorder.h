@@ -21,6 +21,12 @@
 // an index entry and a row header per millisecond. The append path reuses a
 // buffer reserved at start and prepared statements (no per-sample allocation).
 //
+// Schema history. Version 2 added to `sessions`: scenario_path, input_detail,
+// target_index, final_digest (state_digest after the last step, 16 hex
+// digits) and message (why a session ended as it did). A version-1 file is
+// migrated in place when opened (ALTER TABLE ADD COLUMN; its sessions keep
+// NULL there and read back as "no final digest"); a newer version is refused.
+//
 // Crash recovery. Each session row names its writer (host, pid, process start
 // time from /proc/<pid>/stat). Opening the database marks every `running`
 // session whose writer process is gone on this host as `incomplete`; its
@@ -41,7 +47,7 @@ struct sqlite3_stmt;
 
 namespace endo::trainer {
 
-constexpr int kRecorderSchemaVersion = 1;
+constexpr int kRecorderSchemaVersion = 2;
 constexpr std::size_t kSampleRecordBytes = 94;  // 11 float64 + int32 + 2 uint8
 
 enum class SessionStatus { Running, Complete, Incomplete, Failed };
@@ -54,6 +60,17 @@ struct SessionStart {
   std::uint64_t seed = 0;
   std::string input_source;        // "device", "script", "replay", "autopilot"
   double sample_period = 1e-3;     // s
+  std::string scenario_path;       // the scenario file as given (replay reloads it)
+  std::string input_detail;        // e.g. the script file, the UDP port, the replayed session
+  std::int64_t target_index = 0;   // the active target (metrics' target_distance)
+};
+
+// How a session ended (SessionWriter::finish).
+struct SessionEnd {
+  SessionStatus status = SessionStatus::Complete;
+  bool has_final_digest = false;
+  std::uint64_t final_digest = 0;  // state_digest after the last recorded step
+  std::string message;             // why it ended so ("controller finished", "interrupted (SIGINT)", …)
 };
 
 struct SessionInfo {
@@ -69,6 +86,12 @@ struct SessionInfo {
   SessionStatus status = SessionStatus::Running;
   std::int64_t batches = 0;
   std::int64_t samples = 0;
+  std::string scenario_path;       // "" in version-1 files
+  std::string input_detail;
+  std::int64_t target_index = 0;
+  bool has_final_digest = false;
+  std::uint64_t final_digest = 0;
+  std::string message;
 };
 
 struct ScoreSummary {
@@ -122,6 +145,7 @@ class SessionDatabase {
  private:
   void exec(const char* sql);
   void recover_dead_sessions();
+  void migrate_from_v1();
   std::string path_;
   sqlite3* db_ = nullptr;
   std::vector<std::int64_t> recovered_;
@@ -152,6 +176,8 @@ class SessionWriter {
   void flush();
   // Flushes, then sets status and end time.
   void finish(SessionStatus status = SessionStatus::Complete);
+  // Flushes, then sets status, end time, final state digest and message.
+  void finish(const SessionEnd& end);
 
  private:
   void commit();

@@ -1,0 +1,560 @@
+// The threaded session (issue 6 items 4, 6): fast and real-time runs give the
+// threadless run_offline's samples and final state bit for bit; what they
+// record replays bit for bit with identical metrics; a tampered record or a
+// changed scenario is caught; SIGINT-style stops finish cleanly as
+// incomplete; a live device runs through HapticPipeline with force safety;
+// a session killed with SIGKILL keeps every committed batch (end to end).
+#include <gtest/gtest.h>
+#include <sqlite3.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cmath>
+#include <csignal>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <string>
+
+#include "../step/step_fixtures.h"
+#include "engine/error.h"
+#include "haptics/scripted_device.h"
+#include "trainer/offline.h"
+#include "trainer/recorder.h"
+#include "trainer/session.h"
+
+namespace {
+
+using namespace endo;
+using namespace endo::trainer;
+
+class TempDir {
+ public:
+  explicit TempDir(const std::string& tag) {
+    path_ = std::filesystem::temp_directory_path() / ("endo_session_" + tag + "_" + std::to_string(getpid()));
+    std::filesystem::remove_all(path_);
+    std::filesystem::create_directories(path_);
+  }
+  ~TempDir() { std::filesystem::remove_all(path_); }
+  std::string file(const std::string& name) const { return (path_ / name).string(); }
+
+ private:
+  std::filesystem::path path_;
+};
+
+// The small renal phantom model (tests/step/step_fixtures.h) as a ScenarioModel
+// with a hand-written scenario: one target (the phantom's first named target),
+// a rubric with a required and a failing item.
+const ScenarioModel& small_scenario_model() {
+  static const ScenarioModel sm = [] {
+    ScenarioModel m;
+    m.model = std::shared_ptr<const Model>(&step_testing::renal_model(), [](const Model*) {});
+    Scenario& s = m.scenario;
+    s.path = "tests/small_renal.yaml";
+    s.id = "small_renal_test";
+    s.digest = 0x0123456789abcdefull;
+    s.limits.time = 20.0;
+    s.limits.max_force = 1.0;
+    s.limits.perforation_force = 2.0;
+    s.limits.perforation_dwell = 0.1;
+    const auto& targets = step_testing::renal_anatomy()->targets;
+    if (!targets.empty()) {
+      ScenarioTarget t;
+      t.name = targets.front().first;
+      t.point = targets.front().second;
+      t.success_radius = 5e-3;
+      s.targets.push_back(t);
+    }
+    RubricItem fluoro;
+    fluoro.metric = "fluoroscopy_time_s";
+    fluoro.threshold = 60.0;
+    fluoro.required = true;
+    RubricItem contrast;
+    contrast.metric = "contrast_ml";
+    contrast.threshold = 1e-6;  // 1 ml: the script injects 2 ml
+    contrast.zero_score_at = 3e-6;
+    s.rubric.items = {fluoro, contrast};
+    return m;
+  }();
+  return sm;
+}
+
+// 25 mm/s insertion with a rotation sweep; fluoroscopy on over [0.5, 3) s,
+// contrast over [2, 2.5) s (buttons: bit 0 pedal, bit 1 injector).
+constexpr const char* kScript = R"(# t_s insertion_mm rotation_deg buttons
+0.0   0.0   0  0
+0.5  12.5   0  1
+2.0  50.0  90  3
+2.5  50.0  90  1
+3.0  50.0  90  0
+)";
+
+haptics::Script script() { return haptics::parse_script(kScript, haptics::DeviceKind::Coaxial2Dof, "test script"); }
+
+OfflineRun offline(const ScenarioModel& sm, double max_time_s = 600.0) {
+  ScriptController c(script());
+  State st = make_state(*sm.model);
+  OfflineOptions o;
+  o.max_time_s = max_time_s;
+  o.sample.has_target = !sm.scenario.targets.empty();
+  if (o.sample.has_target) o.sample.target = sm.scenario.targets[0].point;
+  return run_offline(*sm.model, st, c, o);
+}
+
+// The whole offline run is shared by the tests (deterministic).
+const OfflineRun& reference() {
+  static const OfflineRun run = offline(small_scenario_model());
+  return run;
+}
+
+bool bit_equal(const Sample& a, const Sample& b) {
+  unsigned char x[kSampleRecordBytes], y[kSampleRecordBytes];
+  encode_sample(a, x);
+  encode_sample(b, y);
+  return std::memcmp(x, y, sizeof x) == 0;
+}
+
+void expect_prefix_bit_equal(const std::vector<Sample>& got, const std::vector<Sample>& want, std::size_t n) {
+  ASSERT_LE(n, got.size());
+  ASSERT_LE(n, want.size());
+  std::size_t bad = 0;
+  for (std::size_t i = 0; i < n; ++i)
+    if (!bit_equal(got[i], want[i]) && bad++ < 3) ADD_FAILURE() << "sample " << i << " differs";
+  EXPECT_EQ(bad, 0u);
+}
+
+bool metrics_equal(const Metrics& a, const Metrics& b) {
+  for (const MetricInfo& m : metric_catalogue()) {
+    const double x = a.*(m.member), y = b.*(m.member);
+    if (!(x == y || (std::isnan(x) && std::isnan(y)))) return false;
+  }
+  return true;
+}
+
+TEST(Session, ScriptControllerFollowsTheScriptAndItsButtons) {
+  const OfflineRun& ref = reference();
+  // Finished once t > 3 s: the step at t = 3.001 s is the last.
+  ASSERT_EQ(ref.steps, 3002);
+  const double dt = small_scenario_model().model->params.dt;
+  // Linear interpolation: 25 mm/s from 0.5 s (12.5 mm) to 2 s (50 mm).
+  EXPECT_NEAR(ref.samples[1000].insertion, 0.0125 + 0.0375 / 3.0, 1e-15);
+  EXPECT_NEAR(ref.samples[1000].rotation, 0.5 / 1.5 * 0.5 * M_PI, 1e-15);
+  const Metrics m = compute_metrics(ref.samples, session_metric_params(small_scenario_model(), 0));
+  EXPECT_NEAR(m.fluoroscopy_time, 2.5, 1e-9);        // [0.5, 3.0)
+  EXPECT_NEAR(m.contrast_volume, 0.5 * 4e-6, 1e-15);  // [2.0, 2.5) at 4 ml/s
+  EXPECT_NEAR(m.procedure_time, 3002 * dt, 1e-9);
+}
+
+TEST(Session, FastSessionRecordsAndReplaysBitForBit) {
+  const ScenarioModel& sm = small_scenario_model();
+  const OfflineRun& ref = reference();
+  TempDir dir("fast");
+  SessionDatabase db(dir.file("s.sqlite"));
+  ScriptController controller(script());
+  SessionConfig cfg;
+  cfg.mode = SessionMode::Fast;
+  cfg.controller = &controller;
+  cfg.db = &db;
+  cfg.trainee_id = db.trainee("tester");
+  cfg.input_detail = "test script";
+  const SessionResult r = run_session(sm, cfg);
+
+  EXPECT_EQ(r.status, SessionStatus::Complete);
+  EXPECT_EQ(r.reason, StopReason::ControllerFinished);
+  EXPECT_EQ(r.ring_dropped, 0u);
+  // The threaded run is the threadless run: same samples, same final state.
+  ASSERT_EQ(r.steps, ref.steps);
+  expect_prefix_bit_equal(r.samples, ref.samples, ref.samples.size());
+  EXPECT_EQ(r.final_digest, ref.final_digest);
+  // Score: fluoroscopy 2.5 s passes (required), 2 ml of contrast fails
+  // (threshold 1 ml, zero at 3 ml: score 50).
+  ASSERT_EQ(r.score.items.size(), 2u);
+  EXPECT_TRUE(r.score.items[0].passed);
+  EXPECT_FALSE(r.score.items[1].passed);
+  EXPECT_NEAR(r.score.items[1].score, 50.0, 1e-6);
+  EXPECT_TRUE(r.score.passed);
+  EXPECT_TRUE(r.completed_and_passed());
+
+  // What the database holds.
+  const SessionInfo info = db.session(r.session_id);
+  EXPECT_EQ(info.status, SessionStatus::Complete);
+  EXPECT_EQ(info.input_source, "script");
+  EXPECT_EQ(info.input_detail, "test script");
+  EXPECT_EQ(info.scenario_path, sm.scenario.path);
+  EXPECT_EQ(info.scenario_digest, sm.scenario.digest);
+  EXPECT_TRUE(info.has_final_digest);
+  EXPECT_EQ(info.final_digest, r.final_digest);
+  EXPECT_EQ(info.message, "controller finished");
+  EXPECT_EQ(info.samples, r.steps);
+  const std::vector<Sample> stored = db.load_samples(r.session_id);
+  ASSERT_EQ(stored.size(), r.samples.size());
+  expect_prefix_bit_equal(stored, r.samples, stored.size());
+  const std::vector<Event> events = db.load_events(r.session_id);
+  ASSERT_EQ(events.size(), r.events.size());
+  // Fluoroscopy on at 0.5 s and off at 3.0 s; contrast from 2.0 to 2.5 s.
+  int fluoro_on = 0, contrast = 0;
+  for (const Event& e : events) {
+    if (e.kind == EventKind::FluoroscopyOn) {
+      ++fluoro_on;
+      EXPECT_NEAR(e.time, 0.5, 1e-9);
+    }
+    if (e.kind == EventKind::ContrastStart) {
+      ++contrast;
+      EXPECT_NEAR(e.time, 2.0, 1e-9);
+    }
+  }
+  EXPECT_EQ(fluoro_on, 1);
+  EXPECT_EQ(contrast, 1);
+  const ScoreSummary score = db.load_score(r.session_id);
+  EXPECT_TRUE(score.passed);
+  EXPECT_DOUBLE_EQ(score.overall, r.score.overall);
+
+  // Replay: every sample bit for bit, the final state, the metrics exactly.
+  const ReplayCheck check = replay_recorded(sm, info, stored, db.load_metrics(r.session_id));
+  EXPECT_TRUE(check.ok()) << check.mismatch_detail << check.metrics_detail;
+  EXPECT_EQ(check.replayed_samples, r.steps);
+  EXPECT_EQ(check.first_mismatch, -1);
+  EXPECT_TRUE(check.feedback_force_compared);
+  EXPECT_TRUE(check.digest_checked);
+  EXPECT_TRUE(check.digest_match);
+  EXPECT_EQ(check.replayed_digest, r.final_digest);
+  EXPECT_TRUE(check.metrics_checked);
+  EXPECT_TRUE(check.metrics_match) << check.metrics_detail;
+  EXPECT_TRUE(metrics_equal(check.metrics, r.metrics));
+}
+
+TEST(Session, ReplayFindsATamperedRecord) {
+  const ScenarioModel& sm = small_scenario_model();
+  const OfflineRun& ref = reference();
+  SessionInfo info;
+  info.id = 7;
+  info.input_source = "script";
+  info.sample_period = sm.model->params.dt;
+  info.has_final_digest = true;
+  info.final_digest = ref.final_digest;
+
+  Metrics m = compute_metrics(ref.samples, session_metric_params(sm, 0));
+  std::vector<std::pair<std::string, double>> stored;
+  for (const MetricInfo& mi : metric_catalogue()) stored.emplace_back(mi.name, m.*(mi.member));
+  const ReplayCheck clean = replay_recorded(sm, info, ref.samples, stored);
+  EXPECT_TRUE(clean.ok());
+  EXPECT_TRUE(clean.metrics_checked);
+
+  // An output field changed (tip speed at step 500): that sample differs, the
+  // inputs did not change, so the final state still matches.
+  std::vector<Sample> out_changed = ref.samples;
+  out_changed[500].tip_speed = std::nextafter(out_changed[500].tip_speed, 1.0);
+  const ReplayCheck a = replay_recorded(sm, info, out_changed, {});
+  EXPECT_FALSE(a.ok());
+  EXPECT_EQ(a.first_mismatch, 500);
+  EXPECT_EQ(a.mismatched_samples, 1);
+  EXPECT_EQ(a.mismatch_detail.rfind("tip_speed:", 0), 0u) << a.mismatch_detail;
+  EXPECT_TRUE(a.digest_match);
+
+  // A recorded input changed (1 mm more insertion at step 1234): the replay
+  // drives the wire with it, so the input fields agree but the tip that step
+  // does not, and the states diverge.
+  std::vector<Sample> in_changed = ref.samples;
+  in_changed[1234].insertion += 1e-3;
+  const ReplayCheck b = replay_recorded(sm, info, in_changed, {});
+  EXPECT_FALSE(b.ok());
+  EXPECT_EQ(b.first_mismatch, 1234);
+  EXPECT_EQ(b.mismatch_detail.rfind("tip_position.", 0), 0u) << b.mismatch_detail;
+  EXPECT_FALSE(b.digest_match);
+
+  // A wrong stored digest and a wrong stored metric, each reported.
+  SessionInfo bad = info;
+  bad.final_digest ^= 1;
+  for (auto& [name, value] : stored)
+    if (name == "path_length_mm") value = std::nextafter(value, 1.0);
+  const ReplayCheck c = replay_recorded(sm, bad, ref.samples, stored);
+  EXPECT_FALSE(c.ok());
+  EXPECT_EQ(c.first_mismatch, -1);
+  EXPECT_TRUE(c.digest_checked);
+  EXPECT_FALSE(c.digest_match);
+  EXPECT_FALSE(c.metrics_match);
+  EXPECT_EQ(c.metrics_detail.rfind("path_length_mm:", 0), 0u) << c.metrics_detail;
+}
+
+TEST(Session, ReplayRefusesAChangedScenario) {
+  const ScenarioModel& sm = small_scenario_model();
+  SessionInfo info;
+  info.id = 3;
+  info.scenario_id = sm.scenario.id;
+  info.scenario_digest = sm.scenario.digest;
+  EXPECT_NO_THROW(check_replay_scenario(sm.scenario, info));
+  info.scenario_digest ^= 0x10;
+  try {
+    check_replay_scenario(sm.scenario, info);
+    FAIL() << "a changed scenario was accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.where(), sm.scenario.path);
+    EXPECT_NE(std::string(e.what()).find("changed since it was recorded"), std::string::npos) << e.what();
+  }
+}
+
+// Stops the session from the haptic thread at a given step, as the SIGINT
+// handler would, and counts what it was shown.
+class StopAtStep final : public SnapshotPublisher {
+ public:
+  StopAtStep(std::atomic<int>& flag, std::uint64_t at) : flag_(flag), at_(at) {}
+  void publish(const StepView& v) noexcept override {
+    if (v.step != published) consecutive = false;
+    ++published;
+    last_time = v.sample.time;
+    last_digest = state_digest(v.state);
+    if (v.step == at_) flag_.store(SIGINT);
+  }
+  std::uint64_t published = 0;
+  bool consecutive = true;
+  double last_time = 0.0;
+  std::uint64_t last_digest = 0;
+
+ private:
+  std::atomic<int>& flag_;
+  std::uint64_t at_;
+};
+
+TEST(Session, InterruptFinishesCleanlyAsIncompleteAndStillReplays) {
+  const ScenarioModel& sm = small_scenario_model();
+  TempDir dir("interrupt");
+  SessionDatabase db(dir.file("s.sqlite"));
+  std::atomic<int> stop{0};
+  StopAtStep publisher(stop, 700);
+  ScriptController controller(script());
+  SessionConfig cfg;
+  cfg.controller = &controller;
+  cfg.db = &db;
+  cfg.stop_signal = &stop;
+  cfg.publisher = &publisher;
+  const SessionResult r = run_session(sm, cfg);
+  // The flag is seen before the next step: steps 0…700 ran.
+  EXPECT_EQ(r.steps, 701);
+  EXPECT_EQ(r.status, SessionStatus::Incomplete);
+  EXPECT_EQ(r.reason, StopReason::Interrupted);
+  EXPECT_EQ(r.signal, SIGINT);
+  EXPECT_EQ(publisher.published, 701u);
+  EXPECT_TRUE(publisher.consecutive);
+  EXPECT_EQ(publisher.last_time, r.samples.back().time);
+  EXPECT_EQ(publisher.last_digest, r.final_digest);
+  expect_prefix_bit_equal(r.samples, reference().samples, 701);
+
+  const SessionInfo info = db.session(r.session_id);
+  EXPECT_EQ(info.status, SessionStatus::Incomplete);
+  EXPECT_EQ(info.samples, 701);
+  EXPECT_NE(info.message.find("interrupted (signal 2)"), std::string::npos) << info.message;
+  EXPECT_FALSE(info.ended_utc.empty());
+  const ReplayCheck check = replay_recorded(sm, info, db.load_samples(r.session_id), db.load_metrics(r.session_id));
+  EXPECT_TRUE(check.ok()) << check.mismatch_detail;
+  EXPECT_TRUE(check.digest_match);
+}
+
+TEST(Session, RealtimeSessionMatchesTheOfflineRun) {
+  // 0.3 s on the 1 kHz FixedRateLoop (without SCHED_FIFO: a test must not
+  // take a core); overruns skip deadlines, never steps, so the samples are the
+  // offline run's whatever the timing.
+  const ScenarioModel& sm = small_scenario_model();
+  ScriptController controller(script());
+  SessionConfig cfg;
+  cfg.mode = SessionMode::Realtime;
+  cfg.controller = &controller;
+  cfg.max_time_s = 0.3;
+  cfg.loop.realtime = false;
+  const SessionResult r = run_session(sm, cfg);
+  EXPECT_EQ(r.status, SessionStatus::Complete);
+  EXPECT_EQ(r.reason, StopReason::TimeLimit);
+  ASSERT_EQ(r.steps, 300);
+  expect_prefix_bit_equal(r.samples, reference().samples, 300);
+  EXPECT_EQ(r.final_digest, offline(sm, 0.3).final_digest);
+  EXPECT_GE(r.loop.steps, 300u);
+  EXPECT_EQ(r.session_id, 0);  // nothing recorded without a database
+}
+
+TEST(Session, DeviceSessionRunsThroughForceSafety) {
+  // A ScriptedDevice read once per tick gives the pose at step·dt, the same
+  // stream as the ScriptController: the physics fields equal the offline run;
+  // the recorded feedback is the force after ForceSafety (clamp, slew, ramp-in).
+  const ScenarioModel& sm = small_scenario_model();
+  TempDir dir("device");
+  SessionDatabase db(dir.file("s.sqlite"));
+  haptics::ScriptedDevice device(script(), sm.model->params.dt);
+  SessionConfig cfg;
+  cfg.mode = SessionMode::Realtime;
+  cfg.device = &device;
+  cfg.db = &db;
+  cfg.max_time_s = 0.4;
+  cfg.loop.realtime = false;
+  cfg.force_limits.max_force_n = 0.5;
+  const SessionResult r = run_session(sm, cfg);
+  EXPECT_EQ(r.status, SessionStatus::Complete);
+  ASSERT_EQ(r.steps, 400);
+  const OfflineRun& ref = reference();
+  const double step_limit = 100.0 * sm.model->params.dt;  // force_slew_n_per_s · dt
+  for (std::size_t i = 0; i < 400; ++i) {
+    Sample s = r.samples[i];
+    EXPECT_LE(s.feedback_force, 0.5 + 1e-12) << i;
+    EXPECT_LE(s.feedback_force, step_limit * static_cast<double>(i + 1) + 1e-12) << i;  // from zero, slew-limited
+    s.feedback_force = ref.samples[i].feedback_force;
+    ASSERT_TRUE(bit_equal(s, ref.samples[i])) << "sample " << i;
+  }
+  EXPECT_EQ(r.final_digest, offline(sm, 0.4).final_digest);
+  EXPECT_EQ(device.writes(), r.loop.steps + 1);  // every tick, plus the zero force at the end
+  EXPECT_EQ(device.last_force().axial_force_n, 0.0);
+
+  const SessionInfo info = db.session(r.session_id);
+  EXPECT_EQ(info.input_source, "device");
+  const ReplayCheck check = replay_recorded(sm, info, db.load_samples(r.session_id), db.load_metrics(r.session_id));
+  EXPECT_FALSE(check.feedback_force_compared);
+  EXPECT_TRUE(check.ok()) << check.mismatch_detail << check.metrics_detail;
+}
+
+TEST(Session, RejectsBadConfigurations) {
+  const ScenarioModel& sm = small_scenario_model();
+  ScriptController controller(script());
+  haptics::ScriptedDevice device(script(), 1e-3);
+  SessionConfig none;
+  EXPECT_THROW(run_session(sm, none), InputError);
+  SessionConfig both;
+  both.controller = &controller;
+  both.device = &device;
+  EXPECT_THROW(run_session(sm, both), InputError);
+  SessionConfig fast_device;
+  fast_device.device = &device;
+  EXPECT_THROW(run_session(sm, fast_device), InputError);
+  SessionConfig bad_target;
+  bad_target.controller = &controller;
+  bad_target.target_index = 5;
+  EXPECT_THROW(run_session(sm, bad_target), InputError);
+  EXPECT_THROW(ScriptController(haptics::parse_script("0 1 2 3", haptics::DeviceKind::Stylus3Dof, "s")), InputError);
+}
+
+// Issue 6 acceptance, end to end: a forked child runs a recording session
+// (fast, a 60 s script) and is killed with SIGKILL mid-run; the database keeps
+// every committed batch, bit-identical to the offline run, the session is
+// marked incomplete on the next open, and what was kept still replays.
+TEST(Session, SigkillMidSessionKeepsCommittedBatches) {
+  const ScenarioModel& sm = small_scenario_model();
+  (void)reference();  // build everything before forking
+  TempDir dir("sigkill");
+  const std::string path = dir.file("s.sqlite");
+  const char* long_script = "0 0 0 1\n2 50 90 1\n60 50 90 0\n";
+  int fds[2];
+  ASSERT_EQ(pipe(fds), 0);
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    close(fds[0]);
+    try {
+      SessionDatabase db(path);
+      ScriptController c(haptics::parse_script(long_script, haptics::DeviceKind::Coaxial2Dof, "long"));
+      SessionConfig cfg;
+      cfg.controller = &c;
+      cfg.db = &db;
+      cfg.max_time_s = 60.0;
+      cfg.on_progress = [fd = fds[1]](const SessionProgress& p) {
+        if (write(fd, &p.committed_batches, sizeof p.committed_batches) != sizeof p.committed_batches) _exit(4);
+      };
+      run_session(sm, cfg);
+    } catch (...) {
+      _exit(2);
+    }
+    _exit(3);  // the session ended before it was killed
+  }
+  close(fds[1]);
+  std::int64_t committed = 0;
+  while (committed < 5) ASSERT_EQ(read(fds[0], &committed, sizeof committed), static_cast<ssize_t>(sizeof committed));
+  ASSERT_EQ(kill(child, SIGKILL), 0);
+  int status = 0;
+  ASSERT_EQ(waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL) << "the child ended otherwise: " << status;
+  std::int64_t more = 0;
+  while (read(fds[0], &more, sizeof more) == static_cast<ssize_t>(sizeof more)) committed = more;
+  close(fds[0]);
+
+  SessionDatabase db(path);
+  ASSERT_EQ(db.recovered_sessions().size(), 1u);
+  const std::int64_t id = db.recovered_sessions()[0];
+  const SessionInfo info = db.session(id);
+  EXPECT_EQ(info.status, SessionStatus::Incomplete);
+  EXPECT_FALSE(info.has_final_digest);
+  EXPECT_TRUE(info.ended_utc.empty());
+  EXPECT_GE(info.batches, committed);
+  const std::vector<Sample> kept = db.load_samples(id);
+  ASSERT_EQ(kept.size(), static_cast<std::size_t>(info.batches) * 100u);
+  // The same stream the offline run of that script gives.
+  ScriptController c(haptics::parse_script(long_script, haptics::DeviceKind::Coaxial2Dof, "long"));
+  State st = make_state(*sm.model);
+  OfflineOptions o;
+  o.max_time_s = static_cast<double>(kept.size()) * sm.model->params.dt;
+  o.sample.has_target = true;
+  o.sample.target = sm.scenario.targets[0].point;
+  const OfflineRun run = run_offline(*sm.model, st, c, o);
+  ASSERT_EQ(run.samples.size(), kept.size());
+  expect_prefix_bit_equal(kept, run.samples, kept.size());
+  const ReplayCheck check = replay_recorded(sm, info, kept, db.load_metrics(id));
+  EXPECT_TRUE(check.ok()) << check.mismatch_detail;
+  EXPECT_FALSE(check.digest_checked);
+  EXPECT_FALSE(check.metrics_checked);
+}
+
+// Schema version 1 files (before scenario_path, final_digest, …) are migrated
+// in place; their sessions read back with no final digest.
+TEST(SessionRecorder, MigratesVersion1Databases) {
+  TempDir dir("migrate");
+  const std::string path = dir.file("v1.sqlite");
+  sqlite3* h = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &h), SQLITE_OK);
+  const char* v1 = R"sql(
+    PRAGMA journal_mode = WAL;
+    CREATE TABLE trainees (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE, created_utc TEXT NOT NULL);
+    CREATE TABLE sessions (id INTEGER PRIMARY KEY, trainee_id INTEGER REFERENCES trainees(id),
+      scenario_id TEXT NOT NULL, scenario_digest TEXT NOT NULL, seed INTEGER NOT NULL, input_source TEXT NOT NULL,
+      sample_period_s REAL NOT NULL, started_utc TEXT NOT NULL, ended_utc TEXT,
+      status TEXT NOT NULL CHECK (status IN ('running', 'complete', 'incomplete', 'failed')),
+      writer_host TEXT NOT NULL, writer_pid INTEGER NOT NULL, writer_start INTEGER NOT NULL);
+    INSERT INTO sessions VALUES (1, NULL, 'old', '00000000000000ff', 1, 'script', 0.001, '2026-01-01T00:00:00Z',
+      '2026-01-01T00:01:00Z', 'complete', 'h', 1, 1);
+    PRAGMA user_version = 1;)sql";
+  ASSERT_EQ(sqlite3_exec(h, v1, nullptr, nullptr, nullptr), SQLITE_OK) << sqlite3_errmsg(h);
+  sqlite3_close(h);
+
+  SessionDatabase db(path);
+  const SessionInfo old = db.session(1);
+  EXPECT_EQ(old.scenario_id, "old");
+  EXPECT_EQ(old.scenario_digest, 0xffu);
+  EXPECT_FALSE(old.has_final_digest);
+  EXPECT_EQ(old.scenario_path, "");
+  // New sessions use the new columns.
+  SessionStart start;
+  start.scenario_id = "new";
+  start.scenario_path = "scenarios/x.yaml";
+  start.input_detail = "port 5000";
+  start.target_index = 1;
+  std::int64_t id = 0;
+  {
+    SessionWriter w(db, start);
+    id = w.session_id();
+    SessionEnd end;
+    end.status = SessionStatus::Complete;
+    end.has_final_digest = true;
+    end.final_digest = 0xfedcba9876543210ull;
+    end.message = "done";
+    w.finish(end);
+  }
+  const SessionInfo fresh = db.session(id);
+  EXPECT_EQ(fresh.scenario_path, "scenarios/x.yaml");
+  EXPECT_EQ(fresh.input_detail, "port 5000");
+  EXPECT_EQ(fresh.target_index, 1);
+  EXPECT_TRUE(fresh.has_final_digest);
+  EXPECT_EQ(fresh.final_digest, 0xfedcba9876543210ull);
+  EXPECT_EQ(fresh.message, "done");
+  sqlite3_stmt* s = nullptr;
+  sqlite3_prepare_v2(db.handle(), "PRAGMA user_version", -1, &s, nullptr);
+  ASSERT_EQ(sqlite3_step(s), SQLITE_ROW);
+  EXPECT_EQ(sqlite3_column_int(s, 0), kRecorderSchemaVersion);
+  sqlite3_finalize(s);
+}
+
+}  // namespace

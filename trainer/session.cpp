@@ -1,0 +1,637 @@
+// The threaded session and replay verification (see session.h).
+#include "trainer/session.h"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <memory>
+#include <optional>
+#include <thread>
+
+#include "engine/error.h"
+#include "haptics/exchange.h"
+#include "haptics/pipeline.h"
+#include "trainer/offline.h"
+#include "trainer/sampling.h"
+
+namespace endo::trainer {
+
+namespace {
+
+using Ring = haptics::SpscRing<StepRecord, kSessionRingCapacity>;
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+// run_offline's step count for a time limit (the same rounding).
+std::int64_t steps_for(double max_time_s, double dt) {
+  return static_cast<std::int64_t>(std::floor(max_time_s / dt + 1e-9));
+}
+
+SampleContext sample_context(const ScenarioModel& sm, std::size_t target_index) {
+  SampleContext sc;
+  if (target_index < sm.scenario.targets.size()) {
+    sc.target = sm.scenario.targets[target_index].point;
+    sc.has_target = true;
+  }
+  return sc;
+}
+
+// What the haptic thread shares with the session thread about how it ended.
+struct HapticEnd {
+  std::atomic<bool> done{false};
+  StopReason reason = StopReason::TimeLimit;  // written before done (release)
+  int signal = 0;
+};
+
+// The per-step sequence of a controller session: run_offline's, plus the ring
+// and the publisher. tick() returns false once the session must end (nothing
+// stepped then).
+class ControllerCore {
+ public:
+  ControllerCore(const Model& model, State& state, Controller& controller, Ring& ring, const SessionConfig& config,
+                 std::int64_t max_steps, SampleContext sc, bool wait_for_room, const std::atomic<bool>& abort,
+                 HapticEnd& end)
+      : model_(model), state_(state), controller_(controller), ring_(ring), publisher_(config.publisher),
+        stop_signal_(config.stop_signal), max_steps_(max_steps), sc_(sc), wait_for_room_(wait_for_room),
+        abort_(abort), end_(end) {}
+
+  bool tick() noexcept {
+    if (n_ >= max_steps_) return finish(StopReason::TimeLimit);
+    if (controller_.finished()) return finish(StopReason::ControllerFinished);
+    if (stop_signal_) {
+      const int s = stop_signal_->load(std::memory_order_relaxed);
+      if (s != 0) {
+        end_.signal = s;
+        return finish(StopReason::Interrupted);
+      }
+    }
+    if (abort_.load(std::memory_order_acquire)) return finish(StopReason::RecorderError);
+    Aux aux;
+    const ControlContext ctx{model_, state_, last_, static_cast<std::uint64_t>(n_), static_cast<double>(n_) * model_.params.dt};
+    const Input in = controller_.next(ctx, aux);
+    last_ = step(model_, state_, in);
+    StepRecord r;
+    r.step = static_cast<std::uint64_t>(n_);
+    r.sample = make_sample(model_, state_, last_, in, aux, last_.axial_force_N, sc_);
+    if (wait_for_room_) {
+      // Fast mode: no real time to keep; wait for the session thread.
+      while (ring_.size() >= Ring::capacity()) {
+        if (abort_.load(std::memory_order_acquire)) return finish(StopReason::RecorderError);
+        std::this_thread::yield();
+      }
+    }
+    if (!ring_.try_push(r)) return finish(StopReason::RingOverflow);
+    if (publisher_) publisher_->publish(StepView{model_, state_, last_, r.sample, r.step});
+    ++n_;
+    return true;
+  }
+  std::int64_t steps() const noexcept { return n_; }
+
+ private:
+  bool finish(StopReason reason) noexcept {
+    end_.reason = reason;
+    end_.done.store(true, std::memory_order_release);
+    return false;
+  }
+  const Model& model_;
+  State& state_;
+  Controller& controller_;
+  Ring& ring_;
+  SnapshotPublisher* publisher_;
+  const std::atomic<int>* stop_signal_;
+  std::int64_t max_steps_;
+  SampleContext sc_;
+  bool wait_for_room_;
+  const std::atomic<bool>& abort_;
+  HapticEnd& end_;
+  Output last_;
+  std::int64_t n_ = 0;
+};
+
+class CoreTickable final : public haptics::Tickable {
+ public:
+  explicit CoreTickable(ControllerCore& core, const HapticEnd& end) : core_(core), end_(end) {}
+  void tick(const haptics::TickInfo&) noexcept override {
+    if (!end_.done.load(std::memory_order_relaxed)) core_.tick();
+  }
+
+ private:
+  ControllerCore& core_;
+  const HapticEnd& end_;
+};
+
+// The physics behind HapticPipeline for a live device: device pose → Input,
+// buttons → Aux, endo::step, the sample into the ring; returns the feedback
+// force (the pipeline passes it through ForceSafety to the device). The
+// sample's feedback_force is the commanded force here; the session thread
+// replaces it with the rendered one from the pipeline's HapticSample ring.
+class DeviceStepper final : public haptics::Stepper {
+ public:
+  DeviceStepper(const Model& model, State& state, Ring& ring, const SessionConfig& config, std::int64_t max_steps,
+                SampleContext sc, double target_radius, const std::atomic<bool>& abort, HapticEnd& end)
+      : model_(model), state_(state), ring_(ring), publisher_(config.publisher), stop_signal_(config.stop_signal),
+        buttons_(config.buttons), max_steps_(max_steps), sc_(sc), target_radius_(target_radius),
+        hold_steps_(config.target_hold_s > 0.0 ? std::max<std::int64_t>(1, steps_for(config.target_hold_s, model.params.dt)) : 0),
+        abort_(abort), end_(end) {}
+
+  haptics::HapticOutput step(const haptics::HapticInput& in) noexcept override {
+    haptics::HapticOutput out;  // zero force once the session has ended
+    if (end_.done.load(std::memory_order_relaxed)) return out;
+    if (n_ >= max_steps_) return finish(StopReason::TimeLimit);
+    if (stop_signal_) {
+      const int s = stop_signal_->load(std::memory_order_relaxed);
+      if (s != 0) {
+        end_.signal = s;
+        return finish(StopReason::Interrupted);
+      }
+    }
+    if (abort_.load(std::memory_order_acquire)) return finish(StopReason::RecorderError);
+    const Input input{in.device.insertion_m, in.device.rotation_rad};
+    const Aux aux = aux_from_buttons(in.device.buttons, buttons_);
+    last_ = endo::step(model_, state_, input);
+    StepRecord r;
+    r.step = static_cast<std::uint64_t>(n_);
+    r.sample = make_sample(model_, state_, last_, input, aux, last_.axial_force_N, sc_);
+    if (!ring_.try_push(r)) return finish(StopReason::RingOverflow);
+    if (publisher_) publisher_->publish(StepView{model_, state_, last_, r.sample, r.step});
+    ++n_;
+    if (hold_steps_ > 0 && sc_.has_target && r.sample.target_distance <= target_radius_) {
+      if (++held_ >= hold_steps_) {
+        end_.reason = StopReason::TargetHeld;
+        end_.done.store(true, std::memory_order_release);
+      }
+    } else {
+      held_ = 0;
+    }
+    out.force.axial_force_n = last_.axial_force_N;
+    out.force.torque_nm = last_.torque_Nm;
+    return out;
+  }
+
+ private:
+  haptics::HapticOutput finish(StopReason reason) noexcept {
+    end_.reason = reason;
+    end_.done.store(true, std::memory_order_release);
+    return {};
+  }
+  const Model& model_;
+  State& state_;
+  Ring& ring_;
+  SnapshotPublisher* publisher_;
+  const std::atomic<int>* stop_signal_;
+  ButtonMap buttons_;
+  std::int64_t max_steps_;
+  SampleContext sc_;
+  double target_radius_;
+  std::int64_t hold_steps_;
+  const std::atomic<bool>& abort_;
+  HapticEnd& end_;
+  Output last_;
+  std::int64_t n_ = 0;
+  std::int64_t held_ = 0;
+};
+
+std::string fmt(const char* format, double a, double b = 0.0) {
+  char buf[160];
+  std::snprintf(buf, sizeof buf, format, a, b);
+  return buf;
+}
+
+bool same_bits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+
+// The first field where two samples differ (bit patterns), "" when none.
+std::string first_difference(const Sample& rec, const Sample& rep) {
+  const struct {
+    const char* name;
+    double a, b;
+  } fields[] = {{"time", rec.time, rep.time},
+                {"insertion", rec.insertion, rep.insertion},
+                {"rotation", rec.rotation, rep.rotation},
+                {"tip_position.x", rec.tip_position[0], rep.tip_position[0]},
+                {"tip_position.y", rec.tip_position[1], rep.tip_position[1]},
+                {"tip_position.z", rec.tip_position[2], rep.tip_position[2]},
+                {"tip_speed", rec.tip_speed, rep.tip_speed},
+                {"feedback_force", rec.feedback_force, rep.feedback_force},
+                {"contact_force", rec.contact_force, rep.contact_force},
+                {"contrast_flow", rec.contrast_flow, rep.contrast_flow},
+                {"target_distance", rec.target_distance, rep.target_distance}};
+  for (const auto& f : fields)
+    if (!same_bits(f.a, f.b)) return std::string(f.name) + ": recorded " + fmt("%.17g, replayed %.17g", f.a, f.b);
+  if (rec.contact_count != rep.contact_count)
+    return "contact_count: recorded " + std::to_string(rec.contact_count) + ", replayed " + std::to_string(rep.contact_count);
+  if (rec.grade != rep.grade)
+    return "grade: recorded " + std::to_string(static_cast<int>(rec.grade)) + ", replayed " +
+           std::to_string(static_cast<int>(rep.grade));
+  if (rec.fluoroscopy_on != rep.fluoroscopy_on)
+    return std::string("fluoroscopy_on: recorded ") + (rec.fluoroscopy_on ? "on" : "off") + ", replayed " +
+           (rep.fluoroscopy_on ? "on" : "off");
+  return "";
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------
+
+Aux aux_from_buttons(std::uint32_t buttons, const ButtonMap& map) noexcept {
+  Aux aux;
+  aux.fluoroscopy_on = (buttons & map.fluoroscopy_bit) != 0;
+  aux.contrast_flow = (buttons & map.contrast_bit) != 0 ? map.contrast_flow : 0.0;
+  return aux;
+}
+
+ScriptController::ScriptController(haptics::Script script, ButtonMap buttons)
+    : script_(std::move(script)), buttons_(buttons) {
+  if (script_.kind != haptics::DeviceKind::Coaxial2Dof)
+    throw InputError("script controller", "a stylus script", "a coaxial script (t_s insertion_mm rotation_deg [buttons])");
+  if (script_.keys.empty()) throw InputError("script controller", "a script without keys", "at least one key pose");
+}
+
+Input ScriptController::next(const ControlContext& context, Aux& aux) noexcept {
+  const haptics::DeviceInput pose = haptics::sample_script(script_, context.time_s, &hint_);
+  ended_ = context.time_s > script_.duration_s();
+  aux = aux_from_buttons(pose.buttons, buttons_);
+  return Input{pose.insertion_m, pose.rotation_rad};
+}
+
+RecordedInputController::RecordedInputController(const std::vector<Sample>& recorded) {
+  inputs_.reserve(recorded.size());
+  for (const Sample& s : recorded) {
+    Recorded r;
+    r.input = Input{s.insertion, s.rotation};
+    r.aux.fluoroscopy_on = s.fluoroscopy_on;
+    r.aux.contrast_flow = s.contrast_flow;
+    inputs_.push_back(r);
+  }
+}
+
+Input RecordedInputController::next(const ControlContext&, Aux& aux) noexcept {
+  if (inputs_.empty()) return {};
+  const Recorded& r = inputs_[std::min(next_, inputs_.size() - 1)];
+  if (next_ < inputs_.size()) ++next_;
+  aux = r.aux;
+  return r.input;
+}
+
+const char* session_mode_name(SessionMode mode) { return mode == SessionMode::Fast ? "fast" : "realtime"; }
+
+const char* stop_reason_name(StopReason reason) {
+  switch (reason) {
+    case StopReason::ControllerFinished: return "controller finished";
+    case StopReason::TimeLimit: return "time limit reached";
+    case StopReason::TargetHeld: return "target reached and held";
+    case StopReason::Interrupted: return "interrupted";
+    case StopReason::RingOverflow: return "sample ring overflow (the session thread fell behind)";
+    case StopReason::RecorderError: return "recorder error";
+  }
+  return "?";
+}
+
+MetricParams session_metric_params(const ScenarioModel& sm, std::size_t target_index) {
+  MetricParams p = metric_params(sm.scenario, target_index);
+  p.sample_period = sm.model->params.dt;
+  return p;
+}
+
+SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) {
+  if (!sm.model) throw InputError("run_session", "a ScenarioModel without a Model", "build_scenario_model's result");
+  const Model& model = *sm.model;
+  const double dt = model.params.dt;
+  if ((config.controller == nullptr) == (config.device == nullptr))
+    throw InputError("run_session: input", config.controller ? "both a controller and a device" : "no input source",
+                     "exactly one of a controller and a device");
+  if (config.device && config.mode == SessionMode::Fast)
+    throw InputError("run_session: mode", "a live device in fast mode", "realtime mode for a device (a person holds it)");
+  if (!sm.scenario.targets.empty() && config.target_index >= sm.scenario.targets.size())
+    throw InputError("run_session: target", "index " + std::to_string(config.target_index),
+                     "an index below the scenario's " + std::to_string(sm.scenario.targets.size()) + " targets");
+
+  const double max_time =
+      config.max_time_s > 0.0 ? config.max_time_s : (sm.scenario.limits.time > 0.0 ? sm.scenario.limits.time : 600.0);
+  const std::int64_t max_steps = steps_for(max_time, dt);
+  const MetricParams mp = session_metric_params(sm, config.target_index);
+  const SampleContext sc = sample_context(sm, config.target_index);
+
+  std::unique_ptr<SessionWriter> writer;
+  if (config.db) {
+    SessionStart start;
+    start.trainee_id = config.trainee_id;
+    start.scenario_id = sm.scenario.id;
+    start.scenario_digest = sm.scenario.digest;
+    start.seed = sm.scenario.seed;
+    start.input_source = config.controller ? config.controller->source_name() : "device";
+    start.sample_period = dt;
+    start.scenario_path = sm.scenario.path;
+    start.input_detail = config.input_detail;
+    start.target_index = static_cast<std::int64_t>(config.target_index);
+    SessionWriter::Options wo;
+    wo.batch_samples = config.batch_samples;
+    writer = std::make_unique<SessionWriter>(*config.db, start, wo);
+  }
+
+  SessionResult result;
+  result.session_id = writer ? writer->session_id() : 0;
+  result.samples.reserve(static_cast<std::size_t>(std::min<std::int64_t>(max_steps, 4'000'000)));
+
+  auto ring = std::make_unique<Ring>();
+  std::atomic<bool> abort{false};
+  HapticEnd end;
+  State state = make_state(model);
+
+  // Device sessions: the pipeline's own exchange (its HapticSamples carry the
+  // rendered force).
+  std::unique_ptr<haptics::SampleRing> haptic_samples;
+  std::unique_ptr<haptics::TripleBuffer<haptics::HapticSample>> haptic_snapshots;
+  haptics::CommandMailbox commands;
+  std::unique_ptr<haptics::ForceSafety> safety;
+  std::unique_ptr<DeviceStepper> stepper;
+  std::unique_ptr<haptics::HapticPipeline> pipeline;
+  std::unique_ptr<ControllerCore> core;
+  std::unique_ptr<CoreTickable> tickable;
+  haptics::MonotonicClock clock;
+  std::unique_ptr<haptics::FixedRateLoop<haptics::MonotonicClock>> loop;
+  std::thread fast_thread;
+
+  haptics::LoopConfig lc = config.loop;
+  lc.rate_hz = 1.0 / dt;
+  lc.max_steps = 0;
+
+  const Clock::time_point t0 = Clock::now();
+  if (config.controller) {
+    core = std::make_unique<ControllerCore>(model, state, *config.controller, *ring, config, max_steps, sc,
+                                            config.mode == SessionMode::Fast, abort, end);
+    if (config.mode == SessionMode::Fast) {
+      fast_thread = std::thread([&c = *core] {
+        while (c.tick()) {
+        }
+      });
+    } else {
+      tickable = std::make_unique<CoreTickable>(*core, end);
+      loop = std::make_unique<haptics::FixedRateLoop<haptics::MonotonicClock>>(*tickable, clock, lc);
+      loop->start();
+    }
+  } else {
+    haptics::Device& device = *config.device;
+    device.open();
+    device.calibrate();
+    haptics::ForceLimits limits = config.force_limits;
+    if (!std::isfinite(limits.max_force_n) && sm.scenario.limits.max_force > 0.0) limits.max_force_n = sm.scenario.limits.max_force;
+    safety = std::make_unique<haptics::ForceSafety>(device.spec(), limits, dt);
+    haptic_samples = std::make_unique<haptics::SampleRing>();
+    haptic_snapshots = std::make_unique<haptics::TripleBuffer<haptics::HapticSample>>();
+    const double radius = config.target_index < sm.scenario.targets.size()
+                              ? sm.scenario.targets[config.target_index].success_radius
+                              : 0.0;
+    stepper = std::make_unique<DeviceStepper>(model, state, *ring, config, max_steps, sc, radius, abort, end);
+    pipeline = std::make_unique<haptics::HapticPipeline>(device, *stepper, *safety, *haptic_snapshots, *haptic_samples,
+                                                         commands);
+    commands.try_push(haptics::Command{haptics::CommandKind::EngageForces});
+    loop = std::make_unique<haptics::FixedRateLoop<haptics::MonotonicClock>>(*pipeline, clock, lc);
+    loop->start();
+  }
+
+  // ---- the session thread (this one): drain the ring into the recorder ----
+  std::optional<StepRecord> pending;
+  haptics::HapticSample hs;
+  bool have_hs = false;
+  std::uint64_t unmatched_force = 0;
+  std::string recorder_error;
+  auto record = [&](const StepRecord& r) {
+    result.samples.push_back(r.sample);
+    if (writer && recorder_error.empty()) {
+      try {
+        writer->append(r.sample);
+      } catch (const std::exception& e) {
+        recorder_error = e.what();
+        abort.store(true, std::memory_order_release);
+      }
+    }
+  };
+  // Pops what is there; returns the number of samples recorded. `final`:
+  // the haptic thread has stopped (a missing HapticSample will not come).
+  auto drain = [&](bool final) {
+    std::size_t n = 0;
+    for (;;) {
+      if (!pending) {
+        StepRecord r;
+        if (!ring->try_pop(r)) break;
+        pending = r;
+      }
+      if (haptic_samples) {
+        bool resolved = false;
+        for (;;) {
+          if (!have_hs) {
+            if (!haptic_samples->try_pop(hs)) break;
+            have_hs = true;
+          }
+          if (hs.step < pending->step) {
+            have_hs = false;
+            continue;
+          }
+          if (hs.step == pending->step) {
+            pending->sample.feedback_force = std::abs(hs.rendered.axial_force_n);
+            have_hs = false;
+          } else {
+            ++unmatched_force;  // the pipeline's ring dropped it: keep the commanded force
+          }
+          resolved = true;
+          break;
+        }
+        if (!resolved) {
+          if (!final) break;  // pushed later in the same tick: wait for it
+          ++unmatched_force;
+        }
+      }
+      record(*pending);
+      pending.reset();
+      ++n;
+    }
+    return n;
+  };
+  auto progress = [&] {
+    if (!config.on_progress) return;
+    SessionProgress p;
+    p.samples = static_cast<std::int64_t>(result.samples.size());
+    p.sim_time_s = static_cast<double>(p.samples) * dt;
+    p.max_time_s = max_time;
+    p.wall_s = seconds_since(t0);
+    p.committed_batches = writer ? writer->committed_batches() : 0;
+    config.on_progress(p);
+  };
+
+  Clock::time_point last_progress = t0;
+  const auto idle = config.mode == SessionMode::Fast ? std::chrono::microseconds(200) : std::chrono::microseconds(1000);
+  try {
+    while (!end.done.load(std::memory_order_acquire) && !(loop && !loop->running())) {
+      const std::size_t got = drain(false);
+      if (Clock::now() - last_progress >= std::chrono::milliseconds(100)) {
+        last_progress = Clock::now();
+        progress();
+      }
+      if (got == 0) std::this_thread::sleep_for(idle);
+    }
+  } catch (...) {
+    abort.store(true, std::memory_order_release);
+    if (fast_thread.joinable()) fast_thread.join();
+    if (loop) loop->stop();
+    throw;
+  }
+  if (fast_thread.joinable()) fast_thread.join();
+  if (loop) {
+    loop->stop();
+    result.loop = loop->report();
+    result.loop_warnings = loop->status().warnings;
+  }
+  if (config.device) {
+    config.device->write(haptics::DeviceForce{});
+    config.device->enable_forces(false);
+    config.device->close();
+  }
+  drain(true);
+  progress();
+  result.wall_s = seconds_since(t0);
+
+  // ---- the end: metrics, events, score, digest; stored with the session ----
+  result.reason = end.reason;
+  result.signal = end.signal;
+  result.steps = static_cast<std::int64_t>(result.samples.size());
+  result.sim_time_s = static_cast<double>(result.steps) * dt;
+  result.final_digest = state_digest(state);
+  result.faults = state.faults;
+  result.ring_dropped = ring->dropped();
+  if (!recorder_error.empty()) result.reason = StopReason::RecorderError;
+  switch (result.reason) {
+    case StopReason::ControllerFinished:
+    case StopReason::TimeLimit:
+    case StopReason::TargetHeld: result.status = SessionStatus::Complete; break;
+    case StopReason::Interrupted: result.status = SessionStatus::Incomplete; break;
+    case StopReason::RingOverflow:
+    case StopReason::RecorderError: result.status = SessionStatus::Failed; break;
+  }
+  result.message = stop_reason_name(result.reason);
+  if (result.reason == StopReason::Interrupted) result.message += " (signal " + std::to_string(result.signal) + ")";
+  if (result.reason == StopReason::RingOverflow)
+    result.message += ": " + std::to_string(result.ring_dropped) + " sample(s) dropped after step " +
+                      std::to_string(result.steps) + "; the record ends there";
+  if (result.reason == StopReason::RecorderError) result.message += ": " + recorder_error;
+  if (unmatched_force > 0)
+    result.message += "; " + std::to_string(unmatched_force) + " sample(s) record the commanded, not the rendered, force";
+
+  result.metrics = compute_metrics(result.samples, mp);
+  result.events = detect_events(result.samples, mp);
+  result.score = score_session(result.metrics, sm.scenario.rubric);
+
+  if (writer && recorder_error.empty()) {
+    try {
+      for (const Event& e : result.events) writer->append_event(e);
+      writer->flush();
+      config.db->store_metrics(result.session_id, result.metrics);
+      config.db->store_score(result.session_id, result.score);
+      SessionEnd se;
+      se.status = result.status;
+      // A step whose record was lost (overflow) is in the state, not in the stream.
+      se.has_final_digest = result.reason != StopReason::RingOverflow;
+      se.final_digest = result.final_digest;
+      se.message = result.message;
+      writer->finish(se);
+    } catch (const std::exception& e) {
+      result.status = SessionStatus::Failed;
+      result.reason = StopReason::RecorderError;
+      result.message += std::string("; recorder error at the end: ") + e.what();
+    }
+  }
+  if (writer && !recorder_error.empty()) {
+    try {
+      SessionEnd se;
+      se.status = SessionStatus::Failed;
+      se.message = result.message;
+      writer->finish(se);
+    } catch (...) {
+      // The next open marks it incomplete.
+    }
+  }
+  return result;
+}
+
+// ---------------------------------------------------------------------------
+
+void check_replay_scenario(const Scenario& scenario, const SessionInfo& session) {
+  char want[17], got[17];
+  std::snprintf(want, sizeof want, "%016llx", static_cast<unsigned long long>(session.scenario_digest));
+  std::snprintf(got, sizeof got, "%016llx", static_cast<unsigned long long>(scenario.digest));
+  if (scenario.digest != session.scenario_digest)
+    throw InputError(scenario.path, std::string("scenario file digest ") + got + " (FNV-1a 64)",
+                     std::string("the file session ") + std::to_string(session.id) + " ran (digest " + want +
+                         "): the scenario changed since it was recorded");
+  if (scenario.id != session.scenario_id)
+    throw InputError(scenario.path, "scenario id '" + scenario.id + "'", "'" + session.scenario_id + "'");
+}
+
+ReplayCheck replay_recorded(const ScenarioModel& sm, const SessionInfo& session, const std::vector<Sample>& recorded,
+                            const std::vector<std::pair<std::string, double>>& stored_metrics) {
+  if (!sm.model) throw InputError("replay", "a ScenarioModel without a Model", "build_scenario_model's result");
+  const Model& model = *sm.model;
+  if (!same_bits(session.sample_period, model.params.dt))
+    throw InputError("replay: session " + std::to_string(session.id), fmt("a sample period of %.17g s", session.sample_period),
+                     fmt("the model's step dt = %.17g s", model.params.dt));
+  const std::size_t target = static_cast<std::size_t>(std::max<std::int64_t>(0, session.target_index));
+  if (!sm.scenario.targets.empty() && target >= sm.scenario.targets.size())
+    throw InputError("replay: session " + std::to_string(session.id), "target index " + std::to_string(target),
+                     "a target of the scenario");
+
+  ReplayCheck check;
+  check.recorded_samples = static_cast<std::int64_t>(recorded.size());
+  check.feedback_force_compared = session.input_source != "device";
+
+  RecordedInputController controller(recorded);
+  State state = make_state(model);
+  OfflineOptions oo;
+  oo.max_time_s = (static_cast<double>(recorded.size()) + 0.5) * model.params.dt;
+  oo.stop_when_finished = true;
+  oo.sample = sample_context(sm, target);
+  OfflineRun run = run_offline(model, state, controller, oo);
+  check.replayed_samples = run.steps;
+  check.replayed_digest = run.final_digest;
+
+  const std::size_t n = std::min(recorded.size(), run.samples.size());
+  unsigned char a[kSampleRecordBytes], b[kSampleRecordBytes];
+  for (std::size_t i = 0; i < n; ++i) {
+    Sample rep = run.samples[i];
+    if (!check.feedback_force_compared) rep.feedback_force = recorded[i].feedback_force;
+    encode_sample(recorded[i], a);
+    encode_sample(rep, b);
+    if (std::memcmp(a, b, sizeof a) == 0) continue;
+    ++check.mismatched_samples;
+    if (check.first_mismatch < 0) {
+      check.first_mismatch = static_cast<std::int64_t>(i);
+      check.mismatch_detail = first_difference(recorded[i], rep);
+    }
+  }
+  if (session.has_final_digest) {
+    check.digest_checked = true;
+    check.recorded_digest = session.final_digest;
+    check.digest_match = session.final_digest == run.final_digest;
+  }
+
+  check.metrics = compute_metrics(run.samples, session_metric_params(sm, target));
+  if (!stored_metrics.empty()) {
+    check.metrics_checked = true;
+    check.metrics_match = true;
+    for (const auto& [name, value] : stored_metrics) {
+      const MetricInfo* info = find_metric(name);
+      if (!info) continue;  // a metric this version does not know
+      const double mine = check.metrics.*(info->member);
+      const bool equal = (std::isnan(mine) && std::isnan(value)) || same_bits(mine, value);
+      if (!equal) {
+        check.metrics_match = false;
+        if (check.metrics_detail.empty())
+          check.metrics_detail = name + ": stored " + fmt("%.17g, replayed %.17g", value, mine);
+      }
+    }
+  }
+  check.samples = std::move(run.samples);
+  return check;
+}
+
+}  // namespace endo::trainer

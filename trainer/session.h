@@ -1,0 +1,242 @@
+// The threaded training session (issue 6 items 4, 6): a haptic thread steps
+// the simulation once per 1 ms step from an input source, a session thread
+// records every step's Sample into SQLite, and an optional per-step
+// SnapshotPublisher feeds the visual thread (DESIGN.md "Threads and what they
+// share").
+//
+//   input source ─► haptic thread: controller.next / device read → endo::step
+//                   → make_sample [→ force safety → device write]
+//                   ├─► SPSC ring of StepRecords ─► session thread ─► SessionWriter (SQLite, WAL)
+//                   └─► SnapshotPublisher (e.g. a TripleBuffer<render::RenderSnapshot> for the visual thread)
+//
+// Input sources: a Controller (the autopilot, a script — ScriptController —,
+// or the recorded inputs of a session — RecordedInputController), or a live
+// haptics::Device through haptics::HapticPipeline with ForceSafety between the
+// step and the device.
+//
+// Modes. Realtime: the haptic thread is a FixedRateLoop<MonotonicClock> at
+// 1/dt (1 kHz); the ring never blocks it: a push into a full ring ends the
+// session as `failed` (the record would have a hole and could not be
+// replayed), with the count in the message. Fast (controller sources only):
+// the same per-step sequence in a haptic thread that does not sleep; there is
+// no real time to keep, so the producer waits for room in the ring instead.
+// In both modes a controller session runs exactly the per-step sequence of
+// run_offline (trainer/offline.h): controller → step → make_sample with
+// |axial force| as the feedback, so its samples and final state are
+// bit-identical to the threadless run and replay can verify them.
+//
+// A device session records the force actually sent to the device (after force
+// safety) as feedback_force; that depends on wall-clock timing (watchdog,
+// ramp-in), so replay compares every field of such a session but that one.
+//
+// Stops: the controller is finished; the time limit (SessionConfig::max_time_s,
+// else the scenario's limits.time); a device session's tip has stayed within
+// the target's success radius for target_hold_s; *stop_signal became non-zero
+// (SIGINT/SIGTERM: the session is finished cleanly, status `incomplete`); a
+// ring overflow (status `failed`). The first three end `complete`.
+//
+// At the end, over the whole stream: compute_metrics, detect_events (stored
+// with the last batch), score_session with the scenario's rubric, the final
+// state digest; all stored with the session.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "engine/model.h"
+#include "engine/state.h"
+#include "engine/step.h"
+#include "haptics/device.h"
+#include "haptics/force_safety.h"
+#include "haptics/loop.h"
+#include "haptics/scripted_device.h"
+#include "trainer/controller.h"
+#include "trainer/metrics.h"
+#include "trainer/recorder.h"
+#include "trainer/scenario_model.h"
+#include "trainer/scoring.h"
+
+namespace endo::trainer {
+
+// ---------------------------------------------------------------------------
+// Input sources as Controllers.
+
+// Device/script buttons → Aux: bit `fluoroscopy_bit` is the fluoroscopy
+// pedal, bit `contrast_bit` the contrast injector (injecting at contrast_flow).
+struct ButtonMap {
+  std::uint32_t fluoroscopy_bit = 1u << 0;
+  std::uint32_t contrast_bit = 1u << 1;
+  double contrast_flow = 4e-6;  // m³/s (4 ml/s, a hand injection)
+};
+Aux aux_from_buttons(std::uint32_t buttons, const ButtonMap& map) noexcept;
+
+// A coaxial script (haptics/scripted_device.h format: t_s insertion_mm
+// rotation_deg [buttons]) as a Controller: the pose at t = step·dt, linearly
+// interpolated; finished once t has passed the last key (the same rule as
+// ScriptedDevice's kDeviceEnded).
+class ScriptController final : public Controller {
+ public:
+  // Throws InputError for a stylus script or one without keys.
+  explicit ScriptController(haptics::Script script, ButtonMap buttons = {});
+  Input next(const ControlContext& context, Aux& aux) noexcept override;
+  bool finished() const noexcept override { return ended_; }
+  const char* source_name() const noexcept override { return "script"; }
+  double duration_s() const noexcept { return script_.duration_s(); }
+
+ private:
+  haptics::Script script_;
+  ButtonMap buttons_;
+  std::size_t hint_ = 0;
+  bool ended_ = false;
+};
+
+// The recorded inputs of a session (insertion, rotation, fluoroscopy, contrast
+// of every sample) played back one per step; finished after the last.
+class RecordedInputController final : public Controller {
+ public:
+  explicit RecordedInputController(const std::vector<Sample>& recorded);
+  Input next(const ControlContext& context, Aux& aux) noexcept override;
+  bool finished() const noexcept override { return next_ >= inputs_.size(); }
+  const char* source_name() const noexcept override { return "replay"; }
+
+ private:
+  struct Recorded {
+    Input input;
+    Aux aux;
+  };
+  std::vector<Recorded> inputs_;
+  std::size_t next_ = 0;
+};
+
+// ---------------------------------------------------------------------------
+// The visual thread's hook: called in the haptic thread after every step.
+// Must not block, allocate, throw or do I/O (fill a preallocated snapshot and
+// publish it through a TripleBuffer).
+struct StepView {
+  const Model& model;
+  const State& state;
+  const Output& output;
+  const Sample& sample;
+  std::uint64_t step;
+};
+class SnapshotPublisher {
+ public:
+  virtual ~SnapshotPublisher() = default;
+  virtual void publish(const StepView& view) noexcept = 0;
+};
+
+// ---------------------------------------------------------------------------
+
+enum class SessionMode { Fast, Realtime };
+const char* session_mode_name(SessionMode mode);
+
+enum class StopReason { ControllerFinished, TimeLimit, TargetHeld, Interrupted, RingOverflow, RecorderError };
+const char* stop_reason_name(StopReason reason);
+
+// What the session thread reports while it runs (about 10 times a second).
+struct SessionProgress {
+  double sim_time_s = 0.0;        // simulated time recorded so far
+  double max_time_s = 0.0;        // the time limit
+  double wall_s = 0.0;            // since the haptic thread started
+  std::int64_t samples = 0;
+  std::int64_t committed_batches = 0;
+};
+
+// One step as it travels through the ring.
+struct StepRecord {
+  std::uint64_t step = 0;
+  Sample sample;
+};
+inline constexpr std::size_t kSessionRingCapacity = 8192;  // 8 s at 1 kHz
+
+struct SessionConfig {
+  SessionMode mode = SessionMode::Fast;
+  // The input: exactly one of controller (any mode) and device (realtime only).
+  Controller* controller = nullptr;
+  haptics::Device* device = nullptr;         // opened, calibrated and closed by the session
+  haptics::ForceLimits force_limits;         // device sessions; max_force_n defaults to the scenario's limits.max_force_n
+  ButtonMap buttons;                         // device sessions (a script carries its own)
+  double target_hold_s = 1.0;                // device sessions; 0: never stop at the target
+  std::size_t target_index = 0;              // the active target (target_distance, metrics)
+  double max_time_s = 0.0;                   // 0: the scenario's limits.time (600 s when that is 0)
+
+  // Recording (nullptr: nothing recorded; metrics and score are still computed).
+  SessionDatabase* db = nullptr;
+  std::int64_t trainee_id = 0;
+  std::string input_detail;                  // stored with the session (script path, port, …)
+  std::size_t batch_samples = 100;
+
+  haptics::LoopConfig loop;                  // realtime mode (rate_hz is set to 1/dt)
+  const std::atomic<int>* stop_signal = nullptr;  // non-zero: stop (the value names the signal)
+  SnapshotPublisher* publisher = nullptr;    // the visual thread's hook (optional)
+  std::function<void(const SessionProgress&)> on_progress;  // from the session thread
+};
+
+struct SessionResult {
+  std::int64_t session_id = 0;               // 0 when not recorded
+  SessionStatus status = SessionStatus::Complete;
+  StopReason reason = StopReason::TimeLimit;
+  std::string message;
+  int signal = 0;                            // the stop signal, when interrupted
+  std::int64_t steps = 0;
+  double sim_time_s = 0.0;
+  double wall_s = 0.0;
+  std::uint64_t final_digest = 0;            // state_digest after the last step
+  std::uint64_t ring_dropped = 0;            // samples the ring had no room for
+  std::vector<Sample> samples;
+  std::vector<Event> events;
+  Metrics metrics;
+  Score score;
+  StepFaults faults;                         // the engine's recovered faults
+  haptics::LoopReport loop;                  // realtime mode
+  std::string loop_warnings;                 // real-time settings that were refused
+  bool completed_and_passed() const { return status == SessionStatus::Complete && score.passed; }
+};
+
+// Runs one session on `sm` (its model, scenario limits, rubric and targets).
+// Throws InputError for a bad configuration (no or two inputs, a device in
+// fast mode, a target index out of range) and for a database that cannot
+// record; a recorder failure during the run ends it `failed` instead.
+SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config);
+
+// The scenario's metric parameters for a model (sample_period = dt).
+MetricParams session_metric_params(const ScenarioModel& sm, std::size_t target_index);
+
+// ---------------------------------------------------------------------------
+// Replay verification (`endotrainer replay`).
+
+struct ReplayCheck {
+  std::int64_t recorded_samples = 0;
+  std::int64_t replayed_samples = 0;
+  std::int64_t first_mismatch = -1;          // step of the first differing sample, -1 if none
+  std::string mismatch_detail;               // "insertion: recorded … replayed …"
+  std::int64_t mismatched_samples = 0;
+  bool feedback_force_compared = true;       // false for device sessions (see the top of this file)
+  bool digest_checked = false;               // the session stored a final digest
+  bool digest_match = false;
+  std::uint64_t recorded_digest = 0, replayed_digest = 0;
+  bool metrics_checked = false;              // the session stored metrics
+  bool metrics_match = false;
+  std::string metrics_detail;                // the first differing metric
+  Metrics metrics;                           // of the replayed stream
+  std::vector<Sample> samples;               // the replayed stream
+  bool ok() const {
+    return first_mismatch < 0 && recorded_samples == replayed_samples && (!digest_checked || digest_match) &&
+           (!metrics_checked || metrics_match);
+  }
+};
+
+// Throws InputError when the scenario file is not the one the session ran
+// (FNV-1a digest differs) or has another id.
+void check_replay_scenario(const Scenario& scenario, const SessionInfo& session);
+
+// Re-runs the recorded inputs through run_offline on sm and compares every
+// recorded sample with the replayed one bit for bit (all fields), the final
+// state digest and the stored metrics (exactly; NaN equals NaN).
+ReplayCheck replay_recorded(const ScenarioModel& sm, const SessionInfo& session, const std::vector<Sample>& recorded,
+                            const std::vector<std::pair<std::string, double>>& stored_metrics);
+
+}  // namespace endo::trainer
