@@ -3,8 +3,13 @@
 //   endotrainer bake --phantom renal|arch [options]      generate and bake a phantom
 //   endotrainer bake --volume FILE --seed-mm X,Y,Z … --entry-mm X,Y,Z [options]
 //   endotrainer bake --surface FILE --units mm --entry-mm X,Y,Z [options]
+//   endotrainer run SCENARIO --script FILE | --udp PORT [options]
+//   endotrainer replay DB [--session ID]
+//   endotrainer score DB [--session ID]
 //
-// Exit codes: 0 success, 1 bad input (the message names the file/field), 2 usage.
+// Exit codes: 0 success, 1 bad input (the message names the file/field), 2 usage,
+// 3 completed but not passed, 4 interrupted or incomplete, 5 replay mismatch,
+// 70 internal error.
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -17,13 +22,21 @@
 #include <string>
 #include <vector>
 
+#include <signal.h>
 #include <unistd.h>
+
+#include <atomic>
 
 #include "engine/anatomy/bake.h"
 #include "engine/error.h"
 #include "engine/file_util.h"
+#include "haptics/scripted_device.h"
+#include "haptics/udp_device.h"
 #include "trainer/library.h"
+#include "trainer/recorder.h"
 #include "trainer/scenario.h"
+#include "trainer/scenario_model.h"
+#include "trainer/session.h"
 
 namespace {
 
@@ -65,16 +78,93 @@ options:
 constexpr const char* kHelp = R"(usage: endotrainer COMMAND [options]
 
 commands:
+  run         run a training session (script or live UDP device), record it, score it
+  replay      re-run a recorded session from its inputs and check it bit for bit
+  score       recompute, store and print the score of a recorded session
   bake        bake a vessel Model from a scenario, a phantom, a CT volume or a surface mesh
   library     generate the inputs the scenario library refers to (CT volumes under out/phantoms/)
   validate    check scenario files: every error with file:line:column, field, found, expected
 
 Run 'endotrainer COMMAND --help' for a command's options.
+
+exit codes: 0 success, 1 bad input (the message names the file, field or line),
+2 usage, 3 completed but not passed, 4 interrupted or incomplete, 5 replay
+mismatch, 70 internal error.
 )";
 
 struct UsageError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
+
+enum ExitCode { kOk = 0, kBadInput = 1, kUsage = 2, kNotPassed = 3, kIncomplete = 4, kMismatch = 5, kInternal = 70 };
+
+// ---------------------------------------------------------------------------
+// Progress on stderr: a bar redrawn in place when stderr is a terminal, a
+// plain line every few seconds otherwise (logs, CI).
+
+bool stderr_is_tty() { return isatty(STDERR_FILENO) != 0; }
+
+std::string bar(double fraction, int width = 28) {
+  fraction = std::clamp(fraction, 0.0, 1.0);
+  const int full = static_cast<int>(fraction * width + 0.5);
+  return "[" + std::string(static_cast<std::size_t>(full), '#') + std::string(static_cast<std::size_t>(width - full), '.') + "]";
+}
+
+// The bake's stages: "[3/9] ######..... wall 2.41 s <detail>".
+std::function<void(const BakeStage&, int, int, bool)> bake_progress_printer() {
+  const bool tty = stderr_is_tty();
+  return [tty](const BakeStage& stage, int index, int count, bool done) {
+    const double f = static_cast<double>(index + (done ? 1 : 0)) / std::max(count, 1);
+    if (!done) {
+      if (tty) std::fprintf(stderr, "\rbake %s [%d/%d] %-16s ...", bar(f, 20).c_str(), index + 1, count, stage.name.c_str());
+      else std::fprintf(stderr, "bake [%d/%d] %-16s\n", index + 1, count, stage.name.c_str());
+    } else {
+      if (tty) std::fprintf(stderr, "\r\033[Kbake %s [%d/%d] %-16s", bar(f, 20).c_str(), index + 1, count, stage.name.c_str());
+      else std::fprintf(stderr, "bake [%d/%d] %-16s done", index + 1, count, stage.name.c_str());
+      std::fprintf(stderr, " %7.2f s  %s\n", stage.seconds, stage.detail.c_str());
+    }
+  };
+}
+
+// A session's progress: simulated seconds of the limit and × real time.
+class SessionProgressPrinter {
+ public:
+  SessionProgressPrinter() : tty_(stderr_is_tty()) {}
+  void operator()(const endo::trainer::SessionProgress& p) {
+    const double speed = p.wall_s > 0.0 ? p.sim_time_s / p.wall_s : 0.0;
+    if (tty_) {
+      std::fprintf(stderr, "\r\033[Ksession %s %7.1f / %.0f s simulated  %5.1fx real time",
+                   bar(p.max_time_s > 0 ? p.sim_time_s / p.max_time_s : 0.0).c_str(), p.sim_time_s, p.max_time_s, speed);
+      drawn_ = true;
+    } else if (p.wall_s >= next_line_s_) {
+      std::fprintf(stderr, "session: %.1f / %.0f s simulated, %.1fx real time, %lld batches committed\n", p.sim_time_s,
+                   p.max_time_s, speed, static_cast<long long>(p.committed_batches));
+      next_line_s_ = p.wall_s + 5.0;
+    }
+  }
+  void done() {
+    if (drawn_) std::fputc('\n', stderr);
+    drawn_ = false;
+  }
+
+ private:
+  bool tty_;
+  bool drawn_ = false;
+  double next_line_s_ = 0.0;
+};
+
+// SIGINT / SIGTERM end a session cleanly (status incomplete); a second one
+// kills the process (SA_RESETHAND).
+std::atomic<int> g_stop_signal{0};
+extern "C" void on_stop_signal(int signal) { g_stop_signal.store(signal); }
+void install_stop_handlers() {
+  struct sigaction sa {};
+  sa.sa_handler = on_stop_signal;
+  sigemptyset(&sa.sa_mask);
+  sa.sa_flags = SA_RESETHAND;
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
+}
 
 std::vector<double> parse_numbers(const std::string& option, const std::string& text, size_t count) {
   std::vector<double> values;
@@ -235,16 +325,7 @@ int bake_command(const std::vector<std::string>& args) {
 
   BakeOptions options;
   options.cache_dir = cache_dir;
-  const bool tty = isatty(STDERR_FILENO) != 0;
-  options.progress = [tty](const BakeStage& stage, int index, int count, bool done) {
-    if (!done) {
-      std::fprintf(stderr, tty ? "[%d/%d] %-16s ..." : "[%d/%d] %-16s\n", index + 1, count, stage.name.c_str());
-    } else {
-      if (tty) std::fprintf(stderr, "\r[%d/%d] %-16s", index + 1, count, stage.name.c_str());
-      else std::fprintf(stderr, "      %-16s", "");
-      std::fprintf(stderr, " %7.2f s  %s\n", stage.seconds, stage.detail.c_str());
-    }
-  };
+  options.progress = bake_progress_printer();
 
   const auto t0 = std::chrono::steady_clock::now();
   BakeResult result = bake_anatomy(source, params, options);
@@ -307,6 +388,363 @@ int bake_command(const std::vector<std::string>& args) {
   return 0;
 }
 
+
+// ---------------------------------------------------------------------------
+// run, replay, score
+
+using endo::trainer::SessionDatabase;
+using endo::trainer::SessionInfo;
+
+constexpr const char* kRunHelp = R"(usage: endotrainer run SCENARIO INPUT [options]
+
+Run one training session on a scenario: bake (or load from the cache) its
+anatomy, build the guidewire Model, step it at 1 kHz from the input, record
+every step to the session database, and print the metrics and the score
+against the scenario's rubric.
+
+INPUT (one of):
+  --script FILE          a coaxial device script (t_s insertion_mm rotation_deg [buttons];
+                         buttons bit 0 = fluoroscopy pedal, bit 1 = contrast injector)
+  --udp PORT             a live device over UDP (docs/udp-device-protocol.md), force
+                         feedback through force safety; real time only
+options:
+  --realtime             step on the 1 kHz real-time loop (default for --udp)
+  --fast                 step as fast as possible, headless (default for --script)
+  --db FILE              session database (default out/sessions.sqlite; its folder is created)
+  --trainee NAME         record the session under this trainee
+  --max-time-s S         stop after S simulated seconds (default: the scenario's limits.time_s)
+  --target N             the active target, 0-based (default 0)
+  --bind ADDR            --udp: address to listen on (default 127.0.0.1)
+  --no-render            no visual thread (the default in this build)
+  --cache DIR            bake cache (default out/cache); --no-cache disables it
+  --help                 this text
+
+The session ends when the script has run out, at the time limit, when a live
+device's tip has stayed at the target for 1 s, or on SIGINT/SIGTERM (Ctrl-C):
+the session is then finished cleanly and recorded as incomplete.
+
+exit codes: 0 completed and passed, 1 bad input, 2 usage, 3 completed but not
+passed, 4 interrupted, incomplete or failed (e.g. the recorder fell behind).
+)";
+
+constexpr const char* kReplayHelp = R"(usage: endotrainer replay DB [--session ID] [options]
+
+Re-run a recorded session from its recorded inputs (insertion, rotation,
+fluoroscopy, contrast of every step) on the same scenario, and check that
+every recorded sample equals the replayed one bit for bit (all fields), that
+the final state digest matches and that the stored metrics are reproduced
+exactly. The scenario file must be the one the session ran (its FNV-1a digest
+is stored). Sessions from a live device record the force after force safety,
+which depends on wall-clock timing: that one field is not compared for them.
+
+options:
+  --session ID           the session (default: the last one in DB)
+  --scenario FILE        the scenario file (default: the path stored with the session)
+  --cache DIR            bake cache (default out/cache); --no-cache disables it
+  --help                 this text
+
+exit codes: 0 identical, 1 bad input (no such session, changed scenario), 2 usage,
+5 mismatch.
+)";
+
+constexpr const char* kScoreHelp = R"(usage: endotrainer score DB [--session ID] [options]
+
+Recompute the metrics of a recorded session from its samples, score them
+against the scenario's rubric, store both with the session (replacing what was
+stored) and print the score table. Works on incomplete sessions too (e.g. one
+whose process was killed: its committed samples are scored).
+
+options:
+  --session ID           the session (default: the last one in DB)
+  --scenario FILE        the scenario file (default: the path stored with the session);
+                         it must be the file the session ran (same digest)
+  --help                 this text
+
+exit codes: 0 passed, 1 bad input, 2 usage, 3 not passed.
+)";
+
+std::int64_t parse_session_id(const std::string& option, const std::string& text) {
+  return parse_int(option, text, 1);
+}
+
+SessionInfo pick_session(SessionDatabase& db, std::int64_t id) {
+  if (id > 0) return db.session(id);
+  const auto all = db.sessions();
+  if (all.empty()) throw InputError(db.path(), "no recorded session", "a database with at least one session");
+  return all.back();
+}
+
+endo::trainer::Scenario scenario_of(const SessionInfo& info, const std::string& override_path) {
+  const std::string path = override_path.empty() ? info.scenario_path : override_path;
+  if (path.empty())
+    throw InputError("session " + std::to_string(info.id), "no scenario path stored (a schema-1 recording)",
+                     "--scenario FILE naming the scenario it ran");
+  endo::trainer::Scenario scenario = endo::trainer::load_scenario(path);
+  endo::trainer::check_replay_scenario(scenario, info);
+  return scenario;
+}
+
+std::string value_text(double si, double to_si) {
+  if (std::isnan(si)) return "-";
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.4g", si / to_si);
+  return buf;
+}
+
+void print_score(const endo::trainer::Score& score) {
+  using namespace endo::trainer;
+  std::printf("%-26s %10s %10s %-6s %6s %-10s %-4s %-4s %6s\n", "metric", "value", "threshold", "better", "weight",
+              "group", "req", "pass", "score");
+  for (const ItemScore& it : score.items) {
+    const MetricInfo* mi = find_metric(it.metric);
+    const double to_si = mi ? mi->to_si : 1.0;
+    std::printf("%-26s %10s %10s %-6s %6.3g %-10s %-4s %-4s %6.1f\n", it.metric.c_str(), value_text(it.value, to_si).c_str(),
+                value_text(it.threshold, to_si).c_str(), direction_name(it.direction), it.weight,
+                metric_group_name(it.group), it.required ? "yes" : "no", it.passed ? "yes" : "NO", it.score);
+  }
+  std::printf("efficiency %.1f  safety %.1f  overall %.1f  %s\n", score.efficiency, score.safety, score.overall,
+              score.passed ? "PASSED" : "NOT PASSED");
+}
+
+void print_metrics(const endo::trainer::Metrics& m) {
+  for (const auto& mi : endo::trainer::metric_catalogue())
+    std::printf("  %-26s %s\n", mi.name, value_text(m.*(mi.member), mi.to_si).c_str());
+}
+
+int run_command(const std::vector<std::string>& args) {
+  using namespace endo::trainer;
+  std::string scenario_path, script_path, db_path = "out/sessions.sqlite", trainee, cache_dir = "out/cache";
+  std::string bind = "127.0.0.1";
+  int udp_port = -1;
+  std::optional<bool> realtime;
+  double max_time = 0.0;
+  int target = 0;
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& a = args[i];
+    auto value = [&]() -> const std::string& {
+      if (i + 1 >= args.size()) throw UsageError(a + ": missing value");
+      return args[++i];
+    };
+    if (a == "--help" || a == "-h") {
+      std::fputs(kRunHelp, stdout);
+      return kOk;
+    } else if (a == "--script") {
+      script_path = value();
+    } else if (a == "--udp") {
+      udp_port = parse_int(a, value(), 1);
+      if (udp_port > 65535) throw UsageError("--udp: a port from 1 to 65535");
+    } else if (a == "--bind") {
+      bind = value();
+    } else if (a == "--realtime") {
+      realtime = true;
+    } else if (a == "--fast") {
+      realtime = false;
+    } else if (a == "--db") {
+      db_path = value();
+    } else if (a == "--trainee") {
+      trainee = value();
+    } else if (a == "--max-time-s") {
+      max_time = parse_numbers(a, value(), 1)[0];
+      if (!(max_time > 0.0)) throw UsageError("--max-time-s: expected a time > 0");
+    } else if (a == "--target") {
+      target = parse_int(a, value(), 0);
+    } else if (a == "--no-render") {
+    } else if (a == "--cache") {
+      cache_dir = value();
+    } else if (a == "--no-cache") {
+      cache_dir.clear();
+    } else if (!a.empty() && a[0] == '-') {
+      throw UsageError("unknown option '" + a + "' (see endotrainer run --help)");
+    } else if (scenario_path.empty()) {
+      scenario_path = a;
+    } else {
+      throw UsageError("run: more than one scenario ('" + scenario_path + "', '" + a + "')");
+    }
+  }
+  if (scenario_path.empty()) throw UsageError("run: no scenario file (see endotrainer run --help)");
+  if (script_path.empty() == (udp_port < 0)) throw UsageError("run: give exactly one input: --script FILE or --udp PORT");
+  if (udp_port >= 0 && realtime == false) throw UsageError("run: --udp is a live device: it runs in real time (drop --fast)");
+  const bool rt = realtime.value_or(udp_port >= 0);
+
+  const Scenario scenario = load_scenario(scenario_path);
+  // Inputs are checked before the bake (which can take a while).
+  std::unique_ptr<ScriptController> script;
+  if (!script_path.empty()) script = std::make_unique<ScriptController>(endo::haptics::load_script(script_path, endo::haptics::DeviceKind::Coaxial2Dof));
+  if (!scenario.targets.empty() && static_cast<std::size_t>(target) >= scenario.targets.size())
+    throw UsageError("--target: " + std::to_string(target) + " but the scenario has " + std::to_string(scenario.targets.size()) + " target(s)");
+  const std::filesystem::path db_dir = std::filesystem::path(db_path).parent_path();
+  if (!db_dir.empty()) std::filesystem::create_directories(db_dir);
+  SessionDatabase db(db_path);
+
+  ScenarioModelOptions mo;
+  mo.cache_dir = cache_dir;
+  mo.bake_progress = bake_progress_printer();
+  std::fprintf(stderr, "run: %s (%s)\n", scenario.id.c_str(), scenario.path.c_str());
+  const ScenarioModel sm = build_scenario_model(scenario, mo);
+  std::fprintf(stderr, "model: %d rod nodes, working length %.0f mm, %zu lumen facets, %zu wall tets%s\n",
+               sm.model->params.rod_nodes, sm.working_length * 1e3, sm.bake.model->lumen.facets.size(),
+               sm.bake.model->wall.tets.size(), sm.bake.from_cache ? " (anatomy from cache)" : "");
+
+  std::unique_ptr<endo::haptics::UdpDevice> udp;
+  SessionConfig cfg;
+  cfg.mode = rt ? SessionMode::Realtime : SessionMode::Fast;
+  cfg.db = &db;
+  if (!trainee.empty()) cfg.trainee_id = db.trainee(trainee);
+  cfg.max_time_s = max_time;
+  cfg.target_index = static_cast<std::size_t>(target);
+  cfg.stop_signal = &g_stop_signal;
+  if (script) {
+    cfg.controller = script.get();
+    cfg.input_detail = script_path;
+  } else {
+    endo::haptics::UdpDeviceConfig uc;
+    uc.bind_address = bind;
+    uc.port = static_cast<std::uint16_t>(udp_port);
+    udp = std::make_unique<endo::haptics::UdpDevice>(endo::haptics::coaxial_device_spec(), uc);
+    cfg.device = udp.get();
+    cfg.input_detail = "udp " + bind + ":" + std::to_string(udp_port);
+  }
+  SessionProgressPrinter printer;
+  cfg.on_progress = [&printer](const SessionProgress& p) { printer(p); };
+  install_stop_handlers();
+  std::fprintf(stderr, "session: %s, %s, recording to %s\n", session_mode_name(cfg.mode), cfg.input_detail.c_str(), db_path.c_str());
+  const SessionResult r = run_session(sm, cfg);
+  printer.done();
+
+  std::printf("session %lld: %s (%s)\n", static_cast<long long>(r.session_id), session_status_name(r.status), r.message.c_str());
+  std::printf("  %lld steps, %.3f s simulated in %.2f s (%.1fx real time), final state digest %016llx\n",
+              static_cast<long long>(r.steps), r.sim_time_s, r.wall_s, r.wall_s > 0 ? r.sim_time_s / r.wall_s : 0.0,
+              static_cast<unsigned long long>(r.final_digest));
+  if (cfg.mode == SessionMode::Realtime)
+    std::printf("  loop: %llu overruns, %llu late steps, period error p99 %.0f us, max %.0f us%s%s\n",
+                static_cast<unsigned long long>(r.loop.overruns), static_cast<unsigned long long>(r.loop.late),
+                static_cast<double>(r.loop.period_error.p99_ns) * 1e-3, static_cast<double>(r.loop.period_error.max_ns) * 1e-3, r.loop_warnings.empty() ? "" : "; ", r.loop_warnings.c_str());
+  if (r.faults.total() > 0) std::printf("  engine faults recovered: %lld\n", static_cast<long long>(r.faults.total()));
+  std::printf("metrics:\n");
+  print_metrics(r.metrics);
+  std::printf("events: %zu\n", r.events.size());
+  print_score(r.score);
+  std::printf("database: %s (session %lld; endotrainer replay %s --session %lld)\n", db_path.c_str(),
+              static_cast<long long>(r.session_id), db_path.c_str(), static_cast<long long>(r.session_id));
+  if (r.status != SessionStatus::Complete) return kIncomplete;
+  return r.score.passed ? kOk : kNotPassed;
+}
+
+int replay_command(const std::vector<std::string>& args) {
+  using namespace endo::trainer;
+  std::string db_path, scenario_override, cache_dir = "out/cache";
+  std::int64_t id = 0;
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& a = args[i];
+    auto value = [&]() -> const std::string& {
+      if (i + 1 >= args.size()) throw UsageError(a + ": missing value");
+      return args[++i];
+    };
+    if (a == "--help" || a == "-h") {
+      std::fputs(kReplayHelp, stdout);
+      return kOk;
+    } else if (a == "--session") {
+      id = parse_session_id(a, value());
+    } else if (a == "--scenario") {
+      scenario_override = value();
+    } else if (a == "--cache") {
+      cache_dir = value();
+    } else if (a == "--no-cache") {
+      cache_dir.clear();
+    } else if (!a.empty() && a[0] == '-') {
+      throw UsageError("unknown option '" + a + "' (see endotrainer replay --help)");
+    } else if (db_path.empty()) {
+      db_path = a;
+    } else {
+      throw UsageError("replay: more than one database");
+    }
+  }
+  if (db_path.empty()) throw UsageError("replay: no database (see endotrainer replay --help)");
+  if (!std::filesystem::exists(db_path)) throw InputError(db_path, "no such file", "a session database");
+  SessionDatabase db(db_path);
+  const SessionInfo info = pick_session(db, id);
+  const Scenario scenario = scenario_of(info, scenario_override);
+  const std::vector<Sample> recorded = db.load_samples(info.id);
+  const auto stored_metrics = db.load_metrics(info.id);
+  ScenarioModelOptions mo;
+  mo.cache_dir = cache_dir;
+  mo.bake_progress = bake_progress_printer();
+  const ScenarioModel sm = build_scenario_model(scenario, mo);
+  std::fprintf(stderr, "replay: session %lld, %zu samples (%s, %s)\n", static_cast<long long>(info.id), recorded.size(),
+               info.input_source.c_str(), session_status_name(info.status));
+  const auto t0 = std::chrono::steady_clock::now();
+  const ReplayCheck c = replay_recorded(sm, info, recorded, stored_metrics);
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+
+  std::printf("replay of session %lld (%s, %s): %lld recorded, %lld replayed samples in %.2f s\n",
+              static_cast<long long>(info.id), info.scenario_id.c_str(), session_status_name(info.status),
+              static_cast<long long>(c.recorded_samples), static_cast<long long>(c.replayed_samples), wall);
+  if (c.first_mismatch < 0 && c.recorded_samples == c.replayed_samples)
+    std::printf("  samples: identical, bit for bit%s\n", c.feedback_force_compared ? "" : " (feedback force not compared: a live device's)");
+  else if (c.first_mismatch >= 0)
+    std::printf("  samples: %lld differ; first at step %lld: %s\n", static_cast<long long>(c.mismatched_samples),
+                static_cast<long long>(c.first_mismatch), c.mismatch_detail.c_str());
+  else
+    std::printf("  samples: the counts differ\n");
+  if (c.digest_checked)
+    std::printf("  final state digest: recorded %016llx, replayed %016llx: %s\n",
+                static_cast<unsigned long long>(c.recorded_digest), static_cast<unsigned long long>(c.replayed_digest),
+                c.digest_match ? "identical" : "DIFFERENT");
+  else
+    std::printf("  final state digest: none recorded (the session did not finish); replayed %016llx\n",
+                static_cast<unsigned long long>(c.replayed_digest));
+  if (c.metrics_checked)
+    std::printf("  metrics: %s%s\n", c.metrics_match ? "identical" : "DIFFERENT: ", c.metrics_detail.c_str());
+  else
+    std::printf("  metrics: none stored\n");
+  std::printf("%s\n", c.ok() ? "replay: identical" : "replay: MISMATCH");
+  return c.ok() ? kOk : kMismatch;
+}
+
+int score_command(const std::vector<std::string>& args) {
+  using namespace endo::trainer;
+  std::string db_path, scenario_override;
+  std::int64_t id = 0;
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& a = args[i];
+    auto value = [&]() -> const std::string& {
+      if (i + 1 >= args.size()) throw UsageError(a + ": missing value");
+      return args[++i];
+    };
+    if (a == "--help" || a == "-h") {
+      std::fputs(kScoreHelp, stdout);
+      return kOk;
+    } else if (a == "--session") {
+      id = parse_session_id(a, value());
+    } else if (a == "--scenario") {
+      scenario_override = value();
+    } else if (!a.empty() && a[0] == '-') {
+      throw UsageError("unknown option '" + a + "' (see endotrainer score --help)");
+    } else if (db_path.empty()) {
+      db_path = a;
+    } else {
+      throw UsageError("score: more than one database");
+    }
+  }
+  if (db_path.empty()) throw UsageError("score: no database (see endotrainer score --help)");
+  if (!std::filesystem::exists(db_path)) throw InputError(db_path, "no such file", "a session database");
+  SessionDatabase db(db_path);
+  const SessionInfo info = pick_session(db, id);
+  const Scenario scenario = scenario_of(info, scenario_override);
+  const std::vector<Sample> samples = db.load_samples(info.id);
+  MetricParams mp = metric_params(scenario, static_cast<std::size_t>(std::max<std::int64_t>(0, info.target_index)));
+  mp.sample_period = info.sample_period;
+  const Metrics metrics = compute_metrics(samples, mp);
+  const Score score = score_session(metrics, scenario.rubric);
+  db.store_metrics(info.id, metrics);
+  db.store_score(info.id, score);
+  std::printf("session %lld: %s, %s, %s, %zu samples (%.3f s)\n", static_cast<long long>(info.id), info.scenario_id.c_str(),
+              info.input_source.c_str(), session_status_name(info.status), samples.size(),
+              static_cast<double>(samples.size()) * info.sample_period);
+  print_score(score);
+  return score.passed ? kOk : kNotPassed;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -322,6 +760,9 @@ int main(int argc, char** argv) {
     }
     const std::string command = args[0];
     args.erase(args.begin());
+    if (command == "run") return run_command(args);
+    if (command == "replay") return replay_command(args);
+    if (command == "score") return score_command(args);
     if (command == "bake") return bake_command(args);
     if (command == "validate") return validate_command(args);
     if (command == "library") {
@@ -337,15 +778,15 @@ int main(int argc, char** argv) {
       return 0;
     }
     std::fprintf(stderr, "endotrainer: unknown command '%s'\n\n%s", command.c_str(), kHelp);
-    return 2;
+    return kUsage;
   } catch (const UsageError& e) {
     std::fprintf(stderr, "endotrainer: %s\n", e.what());
-    return 2;
+    return kUsage;
   } catch (const InputError& e) {
     std::fprintf(stderr, "endotrainer: error: %s\n", e.what());
-    return 1;
+    return kBadInput;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "endotrainer: internal error: %s\n", e.what());
-    return 3;
+    return kInternal;
   }
 }
