@@ -313,6 +313,21 @@ SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) 
   const MetricParams mp = session_metric_params(sm, config.target_index);
   const SampleContext sc = sample_context(sm, config.target_index);
 
+  // The device and its force safety first: a bad limit or a port that cannot
+  // be bound leaves no session behind.
+  std::unique_ptr<haptics::ForceSafety> safety;
+  if (config.device) {
+    haptics::ForceLimits limits = config.force_limits;
+    if (!std::isfinite(limits.max_force_n) && sm.scenario.limits.max_force > 0.0) limits.max_force_n = sm.scenario.limits.max_force;
+    safety = std::make_unique<haptics::ForceSafety>(config.device->spec(), limits, dt);
+    config.device->open();
+    try {
+      config.device->calibrate();
+    } catch (...) {
+      config.device->close();
+      throw;
+    }
+  }
   std::unique_ptr<SessionWriter> writer;
   if (config.db) {
     SessionStart start;
@@ -327,7 +342,12 @@ SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) 
     start.target_index = static_cast<std::int64_t>(config.target_index);
     SessionWriter::Options wo;
     wo.batch_samples = config.batch_samples;
-    writer = std::make_unique<SessionWriter>(*config.db, start, wo);
+    try {
+      writer = std::make_unique<SessionWriter>(*config.db, start, wo);
+    } catch (...) {
+      if (config.device) config.device->close();
+      throw;
+    }
   }
 
   SessionResult result;
@@ -344,7 +364,6 @@ SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) 
   std::unique_ptr<haptics::SampleRing> haptic_samples;
   std::unique_ptr<haptics::TripleBuffer<haptics::HapticSample>> haptic_snapshots;
   haptics::CommandMailbox commands;
-  std::unique_ptr<haptics::ForceSafety> safety;
   std::unique_ptr<DeviceStepper> stepper;
   std::unique_ptr<haptics::HapticPipeline> pipeline;
   std::unique_ptr<ControllerCore> core;
@@ -373,11 +392,6 @@ SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) 
     }
   } else {
     haptics::Device& device = *config.device;
-    device.open();
-    device.calibrate();
-    haptics::ForceLimits limits = config.force_limits;
-    if (!std::isfinite(limits.max_force_n) && sm.scenario.limits.max_force > 0.0) limits.max_force_n = sm.scenario.limits.max_force;
-    safety = std::make_unique<haptics::ForceSafety>(device.spec(), limits, dt);
     haptic_samples = std::make_unique<haptics::SampleRing>();
     haptic_snapshots = std::make_unique<haptics::TripleBuffer<haptics::HapticSample>>();
     const double radius = config.target_index < sm.scenario.targets.size()
