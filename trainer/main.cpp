@@ -127,18 +127,20 @@ std::function<void(const BakeStage&, int, int, bool)> bake_progress_printer() {
 }
 
 // A session's progress: simulated seconds of the limit and × real time.
+// horizon_s: the expected length (a script's duration, else the time limit).
 class SessionProgressPrinter {
  public:
-  SessionProgressPrinter() : tty_(stderr_is_tty()) {}
+  explicit SessionProgressPrinter(double horizon_s) : tty_(stderr_is_tty()), horizon_s_(horizon_s) {}
   void operator()(const endo::trainer::SessionProgress& p) {
     const double speed = p.wall_s > 0.0 ? p.sim_time_s / p.wall_s : 0.0;
+    const double horizon = std::min(horizon_s_ > 0.0 ? horizon_s_ : p.max_time_s, p.max_time_s);
     if (tty_) {
-      std::fprintf(stderr, "\r\033[Ksession %s %7.1f / %.0f s simulated  %5.1fx real time",
-                   bar(p.max_time_s > 0 ? p.sim_time_s / p.max_time_s : 0.0).c_str(), p.sim_time_s, p.max_time_s, speed);
+      std::fprintf(stderr, "\r\033[Ksession %s %7.1f / %.1f s simulated  %5.1fx real time",
+                   bar(horizon > 0 ? p.sim_time_s / horizon : 0.0).c_str(), p.sim_time_s, horizon, speed);
       drawn_ = true;
     } else if (p.wall_s >= next_line_s_) {
-      std::fprintf(stderr, "session: %.1f / %.0f s simulated, %.1fx real time, %lld batches committed\n", p.sim_time_s,
-                   p.max_time_s, speed, static_cast<long long>(p.committed_batches));
+      std::fprintf(stderr, "session: %.1f / %.1f s simulated, %.1fx real time, %lld batches committed\n", p.sim_time_s,
+                   horizon, speed, static_cast<long long>(p.committed_batches));
       next_line_s_ = p.wall_s + 5.0;
     }
   }
@@ -149,6 +151,7 @@ class SessionProgressPrinter {
 
  private:
   bool tty_;
+  double horizon_s_;
   bool drawn_ = false;
   double next_line_s_ = 0.0;
 };
@@ -604,7 +607,7 @@ int run_command(const std::vector<std::string>& args) {
     cfg.device = udp.get();
     cfg.input_detail = "udp " + bind + ":" + std::to_string(udp_port);
   }
-  SessionProgressPrinter printer;
+  SessionProgressPrinter printer(script ? script->duration_s() : 0.0);
   cfg.on_progress = [&printer](const SessionProgress& p) { printer(p); };
   install_stop_handlers();
   std::fprintf(stderr, "session: %s, %s, recording to %s\n", session_mode_name(cfg.mode), cfg.input_detail.c_str(), db_path.c_str());
@@ -673,7 +676,20 @@ int replay_command(const std::vector<std::string>& args) {
   std::fprintf(stderr, "replay: session %lld, %zu samples (%s, %s)\n", static_cast<long long>(info.id), recorded.size(),
                info.input_source.c_str(), session_status_name(info.status));
   const auto t0 = std::chrono::steady_clock::now();
-  const ReplayCheck c = replay_recorded(sm, info, recorded, stored_metrics);
+  const bool tty = stderr_is_tty();
+  double next_line = 5.0;
+  const ReplayCheck c = replay_recorded(sm, info, recorded, stored_metrics, [&](std::int64_t done, std::int64_t total) {
+    const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const double f = total > 0 ? static_cast<double>(done) / static_cast<double>(total) : 1.0;
+    if (tty) {
+      std::fprintf(stderr, "\r\033[Kreplay %s %lld / %lld steps", bar(f).c_str(), static_cast<long long>(done),
+                   static_cast<long long>(total));
+      if (done + 1000 > total) std::fputc('\n', stderr);
+    } else if (elapsed >= next_line) {
+      std::fprintf(stderr, "replay: %lld / %lld steps\n", static_cast<long long>(done), static_cast<long long>(total));
+      next_line = elapsed + 5.0;
+    }
+  });
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
   std::printf("replay of session %lld (%s, %s): %lld recorded, %lld replayed samples in %.2f s\n",

@@ -583,7 +583,8 @@ void check_replay_scenario(const Scenario& scenario, const SessionInfo& session)
 }
 
 ReplayCheck replay_recorded(const ScenarioModel& sm, const SessionInfo& session, const std::vector<Sample>& recorded,
-                            const std::vector<std::pair<std::string, double>>& stored_metrics) {
+                            const std::vector<std::pair<std::string, double>>& stored_metrics,
+                            const std::function<void(std::int64_t, std::int64_t)>& progress) {
   if (!sm.model) throw InputError("replay", "a ScenarioModel without a Model", "build_scenario_model's result");
   const Model& model = *sm.model;
   if (!same_bits(session.sample_period, model.params.dt))
@@ -604,6 +605,12 @@ ReplayCheck replay_recorded(const ScenarioModel& sm, const SessionInfo& session,
   oo.max_time_s = (static_cast<double>(recorded.size()) + 0.5) * model.params.dt;
   oo.stop_when_finished = true;
   oo.sample = sample_context(sm, target);
+  if (progress) {
+    oo.on_sample = [&progress, done = std::int64_t{0}, total = static_cast<std::int64_t>(recorded.size())](
+                       const Sample&, const State&) mutable {
+      if (++done % 1000 == 0) progress(done, total);
+    };
+  }
   OfflineRun run = run_offline(model, state, controller, oo);
   check.replayed_samples = run.steps;
   check.replayed_digest = run.final_digest;

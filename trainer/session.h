@@ -235,8 +235,10 @@ void check_replay_scenario(const Scenario& scenario, const SessionInfo& session)
 
 // Re-runs the recorded inputs through run_offline on sm and compares every
 // recorded sample with the replayed one bit for bit (all fields), the final
-// state digest and the stored metrics (exactly; NaN equals NaN).
+// state digest and the stored metrics (exactly; NaN equals NaN). `progress`
+// (optional) is called every 1000 replayed steps with (steps, recorded count).
 ReplayCheck replay_recorded(const ScenarioModel& sm, const SessionInfo& session, const std::vector<Sample>& recorded,
-                            const std::vector<std::pair<std::string, double>>& stored_metrics);
+                            const std::vector<std::pair<std::string, double>>& stored_metrics,
+                            const std::function<void(std::int64_t, std::int64_t)>& progress = {});
 
 }  // namespace endo::trainer
