@@ -9,6 +9,8 @@
 #include <optional>
 #include <thread>
 
+#include <time.h>
+
 #include "engine/error.h"
 #include "haptics/exchange.h"
 #include "haptics/pipeline.h"
@@ -381,9 +383,12 @@ SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) 
     core = std::make_unique<ControllerCore>(model, state, *config.controller, *ring, config, max_steps, sc,
                                             config.mode == SessionMode::Fast, abort, end);
     if (config.mode == SessionMode::Fast) {
-      fast_thread = std::thread([&c = *core] {
+      fast_thread = std::thread([&c = *core, &cpu = result.haptic_cpu_s] {
         while (c.tick()) {
         }
+        timespec ts{};
+        clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+        cpu = static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
       });
     } else {
       tickable = std::make_unique<CoreTickable>(*core, end);

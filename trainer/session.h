@@ -184,6 +184,7 @@ struct SessionResult {
   std::int64_t steps = 0;
   double sim_time_s = 0.0;
   double wall_s = 0.0;
+  double haptic_cpu_s = 0.0;                 // fast mode: CPU time of the haptic thread
   std::uint64_t final_digest = 0;            // state_digest after the last step
   std::uint64_t ring_dropped = 0;            // samples the ring had no room for
   std::vector<Sample> samples;

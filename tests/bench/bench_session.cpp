@@ -11,6 +11,7 @@
 //                              when ENDO_BENCH_RENAL is not set: the full bake
 //                              takes minutes without a cache.
 #include <benchmark/benchmark.h>
+#include <time.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -41,7 +42,7 @@ std::string temp_db(const char* tag) {
 
 void run(benchmark::State& bs, const ScenarioModel& sm, const char* script_text, const char* tag) {
   const std::string db_path = temp_db(tag);
-  double sim = 0.0, wall = 0.0;
+  double sim = 0.0, wall = 0.0, cpu = 0.0;
   std::int64_t steps = 0;
   for (auto _ : bs) {
     SessionDatabase db(db_path);
@@ -53,11 +54,14 @@ void run(benchmark::State& bs, const ScenarioModel& sm, const char* script_text,
     const SessionResult r = run_session(sm, cfg);
     sim += r.sim_time_s;
     wall += r.wall_s;
+    cpu += r.haptic_cpu_s;
     steps += r.steps;
     benchmark::DoNotOptimize(r.final_digest);
   }
   bs.counters["x_real_time"] = wall > 0.0 ? sim / wall : 0.0;
   bs.counters["us_per_step"] = steps > 0 ? wall / static_cast<double>(steps) * 1e6 : 0.0;
+  // The haptic thread's CPU time: what the step costs when the machine is shared.
+  bs.counters["x_real_time_cpu"] = cpu > 0.0 ? sim / cpu : 0.0;
   for (const char* suffix : {"", "-wal", "-shm"}) std::filesystem::remove(db_path + suffix);
 }
 
@@ -77,17 +81,22 @@ BENCHMARK(BM_SessionSmallRenal)->Unit(benchmark::kSecond)->Iterations(1)->Repeti
 // session's overhead is the difference.
 void BM_OfflineSmallRenal(benchmark::State& bs) {
   const Model& model = step_testing::renal_model();
-  double sim = 0.0, wall = 0.0;
+  double sim = 0.0, wall = 0.0, cpu = 0.0;
   for (auto _ : bs) {
     ScriptController c(haptics::parse_script("0 0 0 1\n4 80 180 1\n", haptics::DeviceKind::Coaxial2Dof, "bench script"));
     State st = make_state(model);
     const auto t0 = std::chrono::steady_clock::now();
+    timespec c0{}, c1{};
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &c0);
     const OfflineRun r = run_offline(model, st, c, OfflineOptions{});
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &c1);
     wall += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    cpu += static_cast<double>(c1.tv_sec - c0.tv_sec) + 1e-9 * static_cast<double>(c1.tv_nsec - c0.tv_nsec);
     sim += static_cast<double>(r.steps) * model.params.dt;
     benchmark::DoNotOptimize(r.final_digest);
   }
   bs.counters["x_real_time"] = wall > 0.0 ? sim / wall : 0.0;
+  bs.counters["x_real_time_cpu"] = cpu > 0.0 ? sim / cpu : 0.0;
 }
 BENCHMARK(BM_OfflineSmallRenal)->Unit(benchmark::kSecond)->Iterations(1)->Repetitions(3)->UseRealTime();
 
