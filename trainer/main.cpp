@@ -6,6 +6,7 @@
 //   endotrainer run SCENARIO --script FILE | --udp PORT [options]
 //   endotrainer replay DB [--session ID]
 //   endotrainer score DB [--session ID]
+//   endotrainer report DB [--session ID] [--out DIR]
 //
 // Exit codes: 0 success, 1 bad input (the message names the file/field), 2 usage,
 // 3 completed but not passed, 4 interrupted or incomplete, 5 replay mismatch,
@@ -34,6 +35,7 @@
 #include "haptics/udp_device.h"
 #include "trainer/library.h"
 #include "trainer/recorder.h"
+#include "trainer/report.h"
 #include "trainer/scenario.h"
 #include "trainer/scenario_model.h"
 #include "trainer/session.h"
@@ -78,9 +80,10 @@ options:
 constexpr const char* kHelp = R"(usage: endotrainer COMMAND [options]
 
 commands:
-  run         run a training session (script or live UDP device), record it, score it
+  run         run a training session (script or live UDP device), record it, score it, report it
   replay      re-run a recorded session from its inputs and check it bit for bit
   score       recompute, store and print the score of a recorded session
+  report      write the JSON + HTML report of a recorded session
   bake        bake a vessel Model from a scenario, a phantom, a CT volume or a surface mesh
   library     generate the inputs the scenario library refers to (CT volumes under out/phantoms/)
   validate    check scenario files: every error with file:line:column, field, found, expected
@@ -402,8 +405,8 @@ constexpr const char* kRunHelp = R"(usage: endotrainer run SCENARIO INPUT [optio
 
 Run one training session on a scenario: bake (or load from the cache) its
 anatomy, build the guidewire Model, step it at 1 kHz from the input, record
-every step to the session database, and print the metrics and the score
-against the scenario's rubric.
+every step to the session database, print the metrics and the score against
+the scenario's rubric, and write the session report (JSON + HTML).
 
 INPUT (one of):
   --script FILE          a coaxial device script (t_s insertion_mm rotation_deg [buttons];
@@ -414,6 +417,7 @@ options:
   --realtime             step on the 1 kHz real-time loop (default for --udp)
   --fast                 step as fast as possible, headless (default for --script)
   --db FILE              session database (default out/sessions.sqlite; its folder is created)
+  --out DIR              where the report goes (report.json, report.html; default out/report)
   --trainee NAME         record the session under this trainee
   --max-time-s S         stop after S simulated seconds (default: the scenario's limits.time_s)
   --target N             the active target, 0-based (default 0)
@@ -448,6 +452,27 @@ options:
 
 exit codes: 0 identical, 1 bad input (no such session, changed scenario), 2 usage,
 5 mismatch.
+)";
+
+constexpr const char* kReportHelp = R"(usage: endotrainer report DB [--session ID] [options]
+
+Write the report of a recorded session: DIR/report.json (versioned, SI units)
+and DIR/report.html (one self-contained page: score breakdown, force, grade
+and insertion plots, the tip path over the vessel, events). The metrics and
+the score are recomputed from the recorded samples; the events are the stored
+ones (derived again from the samples when none were stored, e.g. for a session
+whose process was killed). The scenario's anatomy is loaded from the bake
+cache (baked when absent) for the vessel drawn under the tip path.
+
+options:
+  --session ID           the session (default: the last one in DB)
+  --out DIR              where the report goes (default out/report)
+  --scenario FILE        the scenario file (default: the path stored with the session);
+                         it must be the file the session ran (same digest)
+  --cache DIR            bake cache (default out/cache); --no-cache disables it
+  --help                 this text
+
+exit codes: 0 written, 1 bad input, 2 usage.
 )";
 
 constexpr const char* kScoreHelp = R"(usage: endotrainer score DB [--session ID] [options]
@@ -517,7 +542,7 @@ void print_metrics(const endo::trainer::Metrics& m) {
 int run_command(const std::vector<std::string>& args) {
   using namespace endo::trainer;
   std::string scenario_path, script_path, db_path = "out/sessions.sqlite", trainee, cache_dir = "out/cache";
-  std::string bind = "127.0.0.1";
+  std::string bind = "127.0.0.1", out_dir = "out/report";
   int udp_port = -1;
   std::optional<bool> realtime;
   double max_time = 0.0;
@@ -546,6 +571,8 @@ int run_command(const std::vector<std::string>& args) {
       db_path = value();
     } else if (a == "--trainee") {
       trainee = value();
+    } else if (a == "--out") {
+      out_dir = value();
     } else if (a == "--max-time-s") {
       max_time = parse_numbers(a, value(), 1)[0];
       if (!(max_time > 0.0)) throw UsageError("--max-time-s: expected a time > 0");
@@ -629,6 +656,19 @@ int run_command(const std::vector<std::string>& args) {
   print_score(r.score);
   std::printf("database: %s (session %lld; endotrainer replay %s --session %lld)\n", db_path.c_str(),
               static_cast<long long>(r.session_id), db_path.c_str(), static_cast<long long>(r.session_id));
+
+  ReportInput report;
+  report.scenario = &sm.scenario;
+  report.session = db.session(r.session_id);
+  report.samples = r.samples;
+  report.events = r.events;
+  report.metrics = r.metrics;
+  report.score = r.score;
+  report.centerline = &sm.bake.model->centerline;
+  report.lumen = &sm.bake.model->lumen;
+  const std::vector<std::string> files = write_report(report, out_dir);
+  std::printf("report: %s\n", files.size() > 1 ? files[1].c_str() : out_dir.c_str());
+  for (const std::string& f : files) std::printf("  %s\n", f.c_str());
   if (r.status != SessionStatus::Complete) return kIncomplete;
   return r.score.passed ? kOk : kNotPassed;
 }
@@ -761,6 +801,66 @@ int score_command(const std::vector<std::string>& args) {
   return score.passed ? kOk : kNotPassed;
 }
 
+
+int report_command(const std::vector<std::string>& args) {
+  using namespace endo::trainer;
+  std::string db_path, scenario_override, cache_dir = "out/cache", out_dir = "out/report";
+  std::int64_t id = 0;
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& a = args[i];
+    auto value = [&]() -> const std::string& {
+      if (i + 1 >= args.size()) throw UsageError(a + ": missing value");
+      return args[++i];
+    };
+    if (a == "--help" || a == "-h") {
+      std::fputs(kReportHelp, stdout);
+      return kOk;
+    } else if (a == "--session") {
+      id = parse_session_id(a, value());
+    } else if (a == "--scenario") {
+      scenario_override = value();
+    } else if (a == "--out") {
+      out_dir = value();
+    } else if (a == "--cache") {
+      cache_dir = value();
+    } else if (a == "--no-cache") {
+      cache_dir.clear();
+    } else if (!a.empty() && a[0] == '-') {
+      throw UsageError("unknown option '" + a + "' (see endotrainer report --help)");
+    } else if (db_path.empty()) {
+      db_path = a;
+    } else {
+      throw UsageError("report: more than one database");
+    }
+  }
+  if (db_path.empty()) throw UsageError("report: no database (see endotrainer report --help)");
+  if (!std::filesystem::exists(db_path)) throw InputError(db_path, "no such file", "a session database");
+  SessionDatabase db(db_path);
+  const SessionInfo info = pick_session(db, id);
+  const Scenario scenario = scenario_of(info, scenario_override);
+  ReportInput report;
+  report.scenario = &scenario;
+  report.session = info;
+  report.samples = db.load_samples(info.id);
+  MetricParams mp = metric_params(scenario, static_cast<std::size_t>(std::max<std::int64_t>(0, info.target_index)));
+  mp.sample_period = info.sample_period;
+  report.events = db.load_events(info.id);
+  if (report.events.empty()) report.events = detect_events(report.samples, mp);
+  report.metrics = compute_metrics(report.samples, mp);
+  report.score = score_session(report.metrics, scenario.rubric);
+  BakeOptions bo;
+  bo.cache_dir = cache_dir;
+  bo.progress = bake_progress_printer();
+  const BakeResult anatomy = bake_anatomy(scenario.anatomy, scenario.bake, bo);
+  report.centerline = &anatomy.model->centerline;
+  report.lumen = &anatomy.model->lumen;
+  const std::vector<std::string> files = write_report(report, out_dir);
+  std::printf("report of session %lld (%s, %s, %zu samples):\n", static_cast<long long>(info.id), info.scenario_id.c_str(),
+              session_status_name(info.status), report.samples.size());
+  for (const std::string& f : files) std::printf("  %s\n", f.c_str());
+  return kOk;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -779,6 +879,7 @@ int main(int argc, char** argv) {
     if (command == "run") return run_command(args);
     if (command == "replay") return replay_command(args);
     if (command == "score") return score_command(args);
+    if (command == "report") return report_command(args);
     if (command == "bake") return bake_command(args);
     if (command == "validate") return validate_command(args);
     if (command == "library") {

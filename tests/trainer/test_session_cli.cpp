@@ -1,8 +1,9 @@
-// `endotrainer run | replay | score` end to end (issue 6 item 8): the exit
-// codes each --help documents, on a small scenario (the decimated small renal
-// phantom, a 1.5 s script): 3 = completed but not passed, 0 = replay
+// `endotrainer run | replay | score | report` end to end (issue 6 item 8): the
+// exit codes each --help documents, on a small scenario (the decimated small
+// renal phantom, a 1.5 s script): 3 = completed but not passed, 0 = replay
 // identical, 5 = replay mismatch after one recorded byte is changed, 1 = a
-// changed scenario file, 4 = interrupted by SIGINT, 2 = usage.
+// changed scenario file, 4 = interrupted by SIGINT, 2 = usage; the reports
+// `run` and `report` write.
 #include <gtest/gtest.h>
 #include <sqlite3.h>
 #include <sys/wait.h>
@@ -104,7 +105,7 @@ class SessionCli : public ::testing::Test {
 };
 
 TEST_F(SessionCli, UsageAndHelp) {
-  for (const char* cmd : {"run", "replay", "score"}) {
+  for (const char* cmd : {"run", "replay", "score", "report"}) {
     const Outcome h = endotrainer({cmd, "--help"});
     EXPECT_EQ(h.code, 0) << cmd;
     EXPECT_NE(h.out.find("exit codes"), std::string::npos) << cmd << ": " << h.out;
@@ -120,10 +121,18 @@ TEST_F(SessionCli, UsageAndHelp) {
 
 TEST_F(SessionCli, RunReplayScoreAndTheirExitCodes) {
   // The target is not reached in 1.5 s: completed but not passed.
-  const Outcome run = endotrainer({"run", "scenarios/small.yaml", "--script", "push.txt", "--db", "s.sqlite", "--cache", "cache"});
+  fs::remove_all(kWork / "report1");
+  const Outcome run = endotrainer(
+      {"run", "scenarios/small.yaml", "--script", "push.txt", "--db", "s.sqlite", "--cache", "cache", "--out", "report1"});
   ASSERT_EQ(run.code, 3) << run.out << run.err;
   EXPECT_NE(run.out.find("session 1: complete (controller finished)"), std::string::npos) << run.out;
   EXPECT_NE(run.out.find("NOT PASSED"), std::string::npos) << run.out;
+  // The report of the session, where the output says.
+  EXPECT_NE(run.out.find("report: report1/report.html"), std::string::npos) << run.out;
+  const std::string json = slurp(kWork / "report1" / "report.json");
+  EXPECT_NE(json.find("\"endotrainer_report\":1"), std::string::npos) << json.substr(0, 200);
+  EXPECT_NE(json.find("\"sample_count\":1502"), std::string::npos);  // 1.5 s script: steps 0…1501
+  EXPECT_TRUE(fs::exists(kWork / "report1" / "report.html"));
 
   const Outcome replay = endotrainer({"replay", "s.sqlite", "--cache", "cache"});
   EXPECT_EQ(replay.code, 0) << replay.out << replay.err;
@@ -187,6 +196,12 @@ TEST_F(SessionCli, SigintFinishesTheSessionAsIncomplete) {
   EXPECT_EQ(sessions[0].status, endo::trainer::SessionStatus::Incomplete);
   EXPECT_TRUE(sessions[0].has_final_digest);
   EXPECT_GT(sessions[0].samples, 0);
+  // An incomplete session still gets its report.
+  fs::remove_all(kWork / "report2");
+  const Outcome rep = endotrainer({"report", "int.sqlite", "--out", "report2", "--cache", "cache"});
+  EXPECT_EQ(rep.code, 0) << rep.out << rep.err;
+  EXPECT_NE(slurp(kWork / "report2" / "report.json").find("\"status\":\"incomplete\""), std::string::npos);
+  EXPECT_TRUE(fs::exists(kWork / "report2" / "report.html"));
 }
 
 }  // namespace
