@@ -14,6 +14,7 @@
 #include "engine/error.h"
 #include "haptics/exchange.h"
 #include "haptics/pipeline.h"
+#include "trainer/haptic_stepper.h"
 #include "trainer/offline.h"
 #include "trainer/sampling.h"
 
@@ -167,8 +168,7 @@ class DeviceStepper final : public haptics::Stepper {
     } else {
       held_ = 0;
     }
-    out.force.axial_force_n = last_.axial_force_N;
-    out.force.torque_nm = last_.torque_Nm;
+    out.force = HapticStepper::to_force(last_);  // the device's sign convention (haptic_stepper.h)
     return out;
   }
 
