@@ -17,10 +17,13 @@
 #include <fstream>
 #include <memory>
 #include <string>
+#include <thread>
 
 #include "../step/step_fixtures.h"
 #include "engine/error.h"
 #include "haptics/scripted_device.h"
+#include "haptics/udp_bridge.h"
+#include "haptics/udp_device.h"
 #include "trainer/offline.h"
 #include "trainer/recorder.h"
 #include "trainer/session.h"
@@ -405,6 +408,67 @@ TEST(Session, DeviceSessionRunsThroughForceSafety) {
 
   const SessionInfo info = db.session(r.session_id);
   EXPECT_EQ(info.input_source, "device");
+  const ReplayCheck check = replay_recorded(sm, info, db.load_samples(r.session_id), db.load_metrics(r.session_id));
+  EXPECT_FALSE(check.feedback_force_compared);
+  EXPECT_TRUE(check.ok()) << check.mismatch_detail << check.metrics_detail;
+}
+
+TEST(Session, UdpDeviceSessionEndToEnd) {
+  // A bridge plays the script over loopback UDP at 1 kHz while a real-time
+  // device session runs on a UdpDevice: every recorded input is one the bridge
+  // sent, in order; the bridge receives force commands within the limit; the
+  // record replays (feedback force excepted: it is a live device's).
+  const ScenarioModel& sm = small_scenario_model();
+  TempDir dir("udp");
+  SessionDatabase db(dir.file("s.sqlite"));
+  haptics::UdpDeviceConfig uc;
+  uc.port = static_cast<std::uint16_t>(20000 + getpid() % 20000);
+  haptics::UdpDevice device(haptics::coaxial_device_spec(), uc);
+  std::atomic<bool> stop_bridge{false};
+  haptics::ScriptBridgeStats bridge_stats;
+  std::vector<haptics::DeviceInput> sent;
+  std::thread bridge([&] {
+    haptics::ScriptBridge b(script(), 1e-3, "127.0.0.1", uc.port);
+    sent.reserve(b.count());
+    auto next = std::chrono::steady_clock::now();
+    haptics::udp_protocol::Packet force;
+    while (!stop_bridge.load() && !b.done()) {
+      sent.push_back(b.sample(b.next_sample()));
+      b.send_next(static_cast<std::uint64_t>(b.next_sample()) * 1'000'000u);
+      b.poll_force(force);
+      next += std::chrono::milliseconds(1);
+      std::this_thread::sleep_until(next);
+    }
+    for (int i = 0; i < 20; ++i) {
+      b.poll_force(force);
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    bridge_stats = b.stats();
+  });
+  SessionConfig cfg;
+  cfg.mode = SessionMode::Realtime;
+  cfg.device = &device;
+  cfg.db = &db;
+  cfg.max_time_s = 0.5;
+  cfg.loop.realtime = false;
+  cfg.force_limits.max_force_n = 0.5;
+  cfg.input_detail = "udp";
+  const SessionResult r = run_session(sm, cfg);
+  stop_bridge.store(true);
+  bridge.join();
+  EXPECT_EQ(r.status, SessionStatus::Complete);
+  ASSERT_EQ(r.steps, 500);
+  // Each recorded insertion is the held last sample or a newer one the bridge sent.
+  std::size_t k = 0;
+  for (std::size_t i = 0; i < r.samples.size(); ++i) {
+    const double x = r.samples[i].insertion;
+    if (x == 0.0 && k == 0) continue;  // before the first packet (and the script's first pose)
+    while (k < sent.size() && sent[k].insertion_m != x) ++k;
+    ASSERT_LT(k, sent.size()) << "step " << i << ": insertion " << x << " was never sent (or out of order)";
+  }
+  EXPECT_GT(bridge_stats.forces_received, 0u);
+  EXPECT_LE(std::abs(bridge_stats.last_force.force.axial_force_n), 0.5 + 1e-12);
+  const SessionInfo info = db.session(r.session_id);
   const ReplayCheck check = replay_recorded(sm, info, db.load_samples(r.session_id), db.load_metrics(r.session_id));
   EXPECT_FALSE(check.feedback_force_compared);
   EXPECT_TRUE(check.ok()) << check.mismatch_detail << check.metrics_detail;
