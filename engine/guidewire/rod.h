@@ -34,7 +34,10 @@
 // both end nodes in the sheath have θ prescribed to the commanded rotation. Every
 // other node/edge is free. The insertion is clamped to [0, L − s_1] so the first edge
 // always stays in the sheath (the wire is always held). Prescribed DOFs enter the
-// implicit system as Dirichlet rows (known Δv), so the sparsity pattern never changes.
+// implicit system as Dirichlet rows (known Δv), so the sparsity pattern never changes;
+// they are the dof prefix 0 … 4·held−2, so the step assembles and factorises only the
+// rows after it (cholmod_rowfac from the first free row) and skips the elements that
+// lie wholly inside the sheath.
 #pragma once
 
 #include <Eigen/Core>
@@ -95,7 +98,9 @@ struct RodInput {
 // zero if the node touches no wall) from which regularised Coulomb friction is formed:
 //   f_t = −μ |f_i·n_i| v_t / sqrt(|v_t|² + v_s²),  v_t = (I − n nᵀ) v_i
 // (tangential force limited by μ|f_n|, smoothed by the velocity scale v_s), and the
-// same law on the wire's spin at its surface (torque on the adjacent edges).
+// same law on the wire's spin at its surface (torque on the adjacent edges). The step
+// takes it semi-implicitly, μ|f_n|/sqrt(|v_t|² + v_s²) from the start of the step times
+// the end-of-step velocity, so friction never does positive work.
 struct ContactSet {
   std::vector<Vec3> force;
   std::vector<Mat3> stiffness;

@@ -30,7 +30,10 @@
 //   t_vessel  length of the ray inside the (deformed) lumen: one additive
 //             pass over every lumen facet writing +|P−S| on facets where the
 //             ray leaves the lumen and −|P−S| where it enters (closed mesh:
-//             Σ exits − Σ entries = chord length inside);
+//             Σ exits − Σ entries = chord length inside); drawn only with
+//             contrast, kept while the wall and the C-arm stay, and when only
+//             the wall moved redrawn inside the scissored projection of the
+//             changed facets (the same pixels as a full redraw);
 //   L_wire    the wire as a cylinder of radius r: 2 μ_wire √(r² − s²) at
 //             distance s from its projected axis (max over segments, round
 //             caps at the nodes, so a wire along the beam is a dot); a wire
@@ -46,7 +49,12 @@
 // 3D view: opaque wire tube (nodes coloured by their grade, seed 0 eq. 4 via
 // the scene's CenterlineLookup), contact points as spheres with force arrows,
 // the target sphere, then the lumen semi-transparent (back faces, then front
-// faces, no depth write); orbit camera.
+// faces, no depth write); orbit camera. Lighting is evaluated per vertex
+// (two-sided Lambert + Blinn–Phong headlight). The deformed wall: each
+// snapshot's displacements (duplicates summed) move their vertices, and the
+// angle-weighted normals of the displaced vertices and their 1-ring are
+// recomputed, so the lighting follows the dent; only changed vertices are
+// uploaded, and nothing when the wall is the previous snapshot's.
 //
 // Wall colouring (what an instructor wants to see): a point on the wall is
 // always "dangerous" by eq. 4 (d ≈ r_p), and a static colouring by the
@@ -64,6 +72,7 @@
 // after read-back.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <memory>
 #include <stdexcept>
@@ -127,7 +136,7 @@ struct ContactMarker {
 };
 
 struct WallDisplacement {
-  int vertex = 0;                    // index into Scene::lumen.vertices
+  int vertex = 0;                    // index into Scene::lumen.vertices (repeats are summed)
   Vec3 displacement = Vec3::Zero();  // m
 };
 
@@ -194,6 +203,11 @@ struct FluoroSettings {
   double window_high = 0.0;
   bool hud = true;
   int hud_scale = 0;  // glyph pixel size; 0: 1 + height/384
+  // A new C-arm geometry's background (a CPU ray march, ~1 s at 1024 × 768):
+  // false computes it inside render_fluoro (the frame waits); true computes it
+  // on a worker thread and the frames meanwhile show the previous background
+  // (or none when the image size changed), so the frame loop never stalls.
+  bool background_async = false;
 };
 
 // Orbit camera around `target`: azimuth about +z (superior) from the anterior
@@ -241,8 +255,16 @@ class Renderer {
   // Layers of the fluoroscopy, row 0 at the top, for tests and inspection:
   // the CPU background line integral L_ct (cached per geometry) and the
   // vessel chord length t_vessel (m) of the snapshot's deformed lumen.
+  // (synchronous: computed now if not cached).
   const std::vector<float>& background_line_integral(const CArm& carm, double mu_water_per_m);
+  // An asynchronous background (background_async) was requested and is not
+  // shown yet; ready: it is computed, and the next render_fluoro shows it.
+  bool background_pending() const;
+  bool background_ready() const;
   std::vector<float> vessel_thickness(const RenderSnapshot& snapshot);
+  // The lumen vertex normals the 3D view lights the snapshot's deformed wall
+  // with (rest normals except around the dent, see upload_wall in renderer.cpp).
+  std::vector<Eigen::Vector3f> deformed_normals(const RenderSnapshot& snapshot);
 
   std::string gl_renderer() const;
 
@@ -252,7 +274,9 @@ class Renderer {
 };
 
 // The CPU ray march behind background_line_integral (no GL): row-major,
-// pixels_u × pixels_v, row 0 at the top. An empty volume gives zeros.
-std::vector<float> ct_line_integrals(const anatomy::Volume& ct_hu, const CArm& carm, double mu_water_per_m);
+// pixels_u × pixels_v, row 0 at the top. An empty volume gives zeros. When
+// `cancel` becomes true the march stops between rows (the rest left zero).
+std::vector<float> ct_line_integrals(const anatomy::Volume& ct_hu, const CArm& carm, double mu_water_per_m,
+                                     const std::atomic<bool>* cancel = nullptr);
 
 }  // namespace endo::render

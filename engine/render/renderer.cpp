@@ -3,12 +3,18 @@
 #include <GL/glcorearb.h>
 
 #include <algorithm>
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
 #include <array>
+#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <limits>
 #include <map>
 #include <string>
+#include <thread>
 
 #include <Eigen/Geometry>
 
@@ -89,9 +95,12 @@ uint pcg(uint v) {  // PCG-RXS-M-XS 32-bit hash (O'Neill 2014; Jarzynski & Olano
 void main() {
   ivec2 frag_px = ivec2(gl_FragCoord.xy);
   int top_row = height - 1 - frag_px.y;
-  float L = texelFetch(background, ivec2(frag_px.x, top_row), 0).r
-          + contrast_mu * max(texelFetch(thickness, frag_px, 0).r, 0.0)
-          + texelFetch(wire, frag_px, 0).r;
+  // texture() at the texel centres with NEAREST filtering reads exactly the
+  // texel; on llvmpipe it costs about half of texelFetch.
+  vec2 uv = (vec2(frag_px) + 0.5) / vec2(textureSize(wire, 0));
+  float L = texture(background, vec2(uv.x, (float(top_row) + 0.5) / float(height))).r
+          + texture(wire, uv).r;
+  if (contrast_mu > 0.0) L += contrast_mu * max(texture(thickness, uv).r, 0.0);
   if (photons > 0.0) {
     uint h1 = pcg(uint(frag_px.x) ^ pcg(uint(top_row) ^ seed.x));
     uint h2 = pcg(h1 ^ seed.y);
@@ -106,31 +115,31 @@ void main() {
   color = vec4(grey, grey, grey, 1.0);
 })";
 
+// Two-sided Lambert + Blinn–Phong headlight (Blinn 1977), evaluated per vertex
+// (Gouraud 1971): the lumen's triangles are 1–2 pixels at the usual zoom, so
+// per-fragment lighting would look the same and cost a normalisation and a pow
+// per fragment on llvmpipe.
 const char* kLitVs = R"(#version 450 core
 layout(location = 0) in vec3 position;
 layout(location = 1) in vec3 normal;
 layout(location = 2) in vec4 color;
 uniform mat4 mvp;
-out vec3 v_normal;
-out vec3 v_world;
-out vec4 v_color;
-void main() { v_normal = normal; v_world = position; v_color = color; gl_Position = mvp * vec4(position, 1.0); })";
-
-// Two-sided Lambert + Blinn–Phong headlight (Blinn 1977).
-const char* kLitFs = R"(#version 450 core
-in vec3 v_normal;
-in vec3 v_world;
-in vec4 v_color;
 uniform vec3 eye;
 uniform float alpha_scale;
-layout(location = 0) out vec4 color;
+out vec4 v_color;
 void main() {
-  vec3 n = normalize(v_normal);
-  vec3 l = normalize(eye - v_world);
+  vec3 n = normalize(normal);
+  vec3 l = normalize(eye - position);
   float diffuse = abs(dot(n, l));
   float spec = pow(diffuse, 40.0) * 0.25;
-  color = vec4(v_color.rgb * (0.3 + 0.7 * diffuse) + vec3(spec), v_color.a * alpha_scale);
+  v_color = vec4(color.rgb * (0.3 + 0.7 * diffuse) + vec3(spec), color.a * alpha_scale);
+  gl_Position = mvp * vec4(position, 1.0);
 })";
+
+const char* kLitFs = R"(#version 450 core
+in vec4 v_color;
+layout(location = 0) out vec4 color;
+void main() { color = v_color; })";
 
 GLuint compile(GLenum type, const char* source) {
   GLuint s = glCreateShader(type);
@@ -211,14 +220,14 @@ Frame read_rgba(int w, int h) {
   Frame f;
   f.width = w;
   f.height = h;
-  std::vector<std::uint8_t> gl_rows(static_cast<std::size_t>(w) * static_cast<std::size_t>(h) * 4);
+  f.rgba.resize(static_cast<std::size_t>(w) * static_cast<std::size_t>(h) * 4);
   glPixelStorei(GL_PACK_ALIGNMENT, 1);
-  glReadPixels(0, 0, w, h, GL_RGBA, GL_UNSIGNED_BYTE, gl_rows.data());
-  f.rgba.resize(gl_rows.size());
+  glReadPixels(0, 0, w, h, GL_RGBA, GL_UNSIGNED_BYTE, f.rgba.data());
   const std::size_t stride = static_cast<std::size_t>(w) * 4;
-  for (int y = 0; y < h; ++y)
-    std::copy_n(gl_rows.data() + static_cast<std::size_t>(h - 1 - y) * stride, stride,
-                f.rgba.data() + static_cast<std::size_t>(y) * stride);
+  for (int y = 0; y < h / 2; ++y)  // GL rows are bottom-up: flip in place
+    std::swap_ranges(f.rgba.data() + static_cast<std::size_t>(y) * stride,
+                     f.rgba.data() + static_cast<std::size_t>(y + 1) * stride,
+                     f.rgba.data() + static_cast<std::size_t>(h - 1 - y) * stride);
   return f;
 }
 
@@ -450,6 +459,13 @@ void check_snapshot(const RenderSnapshot& s, std::size_t vertex_count) {
 
 // ---------------------------------------------------------------------------
 
+bool same_wall(const std::vector<WallDisplacement>& a, const std::vector<WallDisplacement>& b) {
+  if (a.size() != b.size()) return false;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (a[i].vertex != b[i].vertex || a[i].displacement != b[i].displacement) return false;
+  return true;
+}
+
 struct Renderer::Impl {
   std::shared_ptr<const Scene> scene;
   GlContext context;
@@ -458,8 +474,20 @@ struct Renderer::Impl {
   GLuint wire_vao = 0, wire_vbo = 0, lit_vao = 0, lit_vbo = 0, empty_vao = 0;
   GLuint background_tex = 0;
   Target thickness_rt, wire_rt, fluoro_rt, view_rt;
-  std::vector<float> base_positions, positions;
-  std::vector<int> displaced;  // vertices moved in the current upload
+  std::vector<float> base_positions, positions, base_normals, normals;
+  std::vector<int> vertex_facet_begin, vertex_facets;  // CSR: the facets around each lumen vertex
+  static constexpr std::uint8_t kDisplaced = 1, kPositionChanged = 2, kRenormalled = 4, kNormalChanged = 8;
+  std::vector<std::uint8_t> mark;  // per vertex, the flags above (all clear between uploads)
+  std::vector<int> displaced;      // vertices moved in the current upload
+  std::vector<int> renormalled;    // their 1-ring, normals recomputed in the current upload
+  std::vector<int> changed, normal_changed;  // scratch: vertices to upload
+  std::vector<WallDisplacement> uploaded_wall;  // the wall the lumen buffers show
+  std::uint64_t wall_version = 0;               // incremented by every upload that changed them
+  Eigen::AlignedBox3d dirty;                    // world box of the facets changed since the chord layer was drawn
+  // The vessel chord layer in thickness_rt: valid for this geometry and wall version.
+  bool thickness_valid = false;
+  CArm thickness_carm;
+  std::uint64_t thickness_wall_version = 0;
   VertexGrid grid;
   std::vector<float> colors, halo_distance;  // per vertex: RGBA, distance to the nearest node (inf: none)
   std::vector<int> tinted;                   // vertices coloured by the halo in the current upload
@@ -469,29 +497,131 @@ struct Renderer::Impl {
   double background_mu = 0.0;
   std::vector<float> background;
   float background_min = 0.0f, background_max = 0.0f;
+  int background_w = 0, background_h = 0;  // size of background_tex
+  struct BackgroundJob {
+    std::thread thread;
+    std::atomic<bool> done{false}, cancel{false};
+    CArm carm;
+    double mu = 0.0;
+    std::vector<float> result;
+  };
+  std::unique_ptr<BackgroundJob> job;  // the asynchronous background being computed
 
   Impl(std::shared_ptr<const Scene> s, const ContextParams& cp) : scene(std::move(s)), context(cp) {}
+  ~Impl() { stop_job(); }
 
+  // Deformed wall (render.h): the snapshot's displacements (duplicates summed)
+  // on the rest positions, and the angle-weighted normals recomputed for the
+  // displaced vertices and their 1-ring (every vertex of a facet incident to a
+  // displaced vertex), so the lighting follows the dent. Vertices displaced or
+  // re-normalled by the previous upload and not by this one get their rest
+  // position and normal back. Only the changed vertices are uploaded, in runs.
   void upload_wall(const RenderSnapshot& snap) {
     check_snapshot(snap, scene->lumen.vertices.size());
-    int lo = static_cast<int>(positions.size() / 3), hi = -1;
-    for (int v : displaced) {
-      for (int k = 0; k < 3; ++k) positions[3 * static_cast<std::size_t>(v) + static_cast<std::size_t>(k)] = base_positions[3 * static_cast<std::size_t>(v) + static_cast<std::size_t>(k)];
-      lo = std::min(lo, v);
-      hi = std::max(hi, v);
+    if (same_wall(snap.wall, uploaded_wall)) return;  // the buffers hold this wall already
+    uploaded_wall = snap.wall;
+    ++wall_version;
+    // Dirty box (world): the facets around the previous dent, at their previous positions...
+    for (int v : renormalled) dirty.extend(position(v).cast<double>());
+    changed.clear();
+    for (int v : displaced) {  // back to rest
+      const std::size_t i = static_cast<std::size_t>(v);
+      for (std::size_t k = 0; k < 3; ++k) positions[3 * i + k] = base_positions[3 * i + k];
+      mark[i] |= kPositionChanged;
+      changed.push_back(v);
     }
     displaced.clear();
     for (const auto& w : snap.wall) {
       const std::size_t v = static_cast<std::size_t>(w.vertex);
-      const Vec3 p = scene->lumen.vertices[v] + w.displacement;
-      for (int k = 0; k < 3; ++k) positions[3 * v + static_cast<std::size_t>(k)] = static_cast<float>(p[k]);
-      displaced.push_back(w.vertex);
-      lo = std::min(lo, w.vertex);
-      hi = std::max(hi, w.vertex);
+      if (!(mark[v] & kDisplaced)) {
+        mark[v] |= kDisplaced;
+        displaced.push_back(w.vertex);
+        for (std::size_t k = 0; k < 3; ++k) positions[3 * v + k] = base_positions[3 * v + k];
+      }
+      for (std::size_t k = 0; k < 3; ++k)
+        positions[3 * v + k] = static_cast<float>(positions[3 * v + k] + w.displacement[static_cast<int>(k)]);
+      if (!(mark[v] & kPositionChanged)) {
+        mark[v] |= kPositionChanged;
+        changed.push_back(w.vertex);
+      }
     }
-    if (hi >= lo)
-      glNamedBufferSubData(lumen_pos, static_cast<GLintptr>(lo) * 12, static_cast<GLsizeiptr>(hi - lo + 1) * 12,
-                           positions.data() + 3 * static_cast<std::size_t>(lo));
+    // Normals: the previous 1-ring back to rest, the new 1-ring recomputed.
+    normal_changed.clear();
+    for (int v : renormalled) {
+      const std::size_t i = static_cast<std::size_t>(v);
+      for (std::size_t k = 0; k < 3; ++k) normals[3 * i + k] = base_normals[3 * i + k];
+      mark[i] |= kNormalChanged;
+      normal_changed.push_back(v);
+    }
+    renormalled.clear();
+    for (int v : displaced)
+      for (int e = vertex_facet_begin[static_cast<std::size_t>(v)]; e < vertex_facet_begin[static_cast<std::size_t>(v) + 1]; ++e)
+        for (int u : scene->lumen.facets[static_cast<std::size_t>(vertex_facets[static_cast<std::size_t>(e)])]) {
+          const std::size_t ui = static_cast<std::size_t>(u);
+          if (mark[ui] & kRenormalled) continue;
+          mark[ui] |= kRenormalled;
+          renormalled.push_back(u);
+          if (!(mark[ui] & kNormalChanged)) {
+            mark[ui] |= kNormalChanged;
+            normal_changed.push_back(u);
+          }
+        }
+    for (int v : renormalled) {
+      const Eigen::Vector3f n = deformed_normal(v);
+      for (int k = 0; k < 3; ++k) normals[3 * static_cast<std::size_t>(v) + static_cast<std::size_t>(k)] = n[k];
+    }
+    // ... and around the new dent, at the new positions.
+    for (int v : renormalled) dirty.extend(position(v).cast<double>());
+    upload_runs(lumen_pos, positions, 3, changed);
+    upload_runs(lumen_normal, normals, 3, normal_changed);
+    for (int v : changed) mark[static_cast<std::size_t>(v)] &= static_cast<std::uint8_t>(~kPositionChanged);
+    for (int v : normal_changed) mark[static_cast<std::size_t>(v)] &= static_cast<std::uint8_t>(~kNormalChanged);
+    for (int v : displaced) mark[static_cast<std::size_t>(v)] &= static_cast<std::uint8_t>(~kDisplaced);
+    for (int v : renormalled) mark[static_cast<std::size_t>(v)] &= static_cast<std::uint8_t>(~kRenormalled);
+  }
+
+  Eigen::Vector3f position(int v) const {
+    const std::size_t i = 3 * static_cast<std::size_t>(v);
+    return {positions[i], positions[i + 1], positions[i + 2]};
+  }
+
+  // Angle-weighted vertex normal (Thürmer & Wüthrich 1998, as anatomy::vertex_normals)
+  // over the current (deformed) positions.
+  Eigen::Vector3f deformed_normal(int v) const {
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    for (int e = vertex_facet_begin[static_cast<std::size_t>(v)]; e < vertex_facet_begin[static_cast<std::size_t>(v) + 1]; ++e) {
+      const auto& f = scene->lumen.facets[static_cast<std::size_t>(vertex_facets[static_cast<std::size_t>(e)])];
+      int c = 0;
+      while (f[static_cast<std::size_t>(c)] != v) ++c;
+      const Eigen::Vector3d p = position(v).cast<double>();
+      const Eigen::Vector3d q = position(f[static_cast<std::size_t>((c + 1) % 3)]).cast<double>();
+      const Eigen::Vector3d r = position(f[static_cast<std::size_t>((c + 2) % 3)]).cast<double>();
+      const Eigen::Vector3d n = (q - p).cross(r - p);
+      const double nn = n.norm(), denom = (q - p).norm() * (r - p).norm();
+      if (!(nn > 0.0) || !(denom > 0.0)) continue;
+      sum += std::acos(std::clamp((q - p).dot(r - p) / denom, -1.0, 1.0)) * (n / nn);
+    }
+    const double len = sum.norm();
+    return len > 0.0 ? Eigen::Vector3f((sum / len).cast<float>()) : Eigen::Vector3f::Zero();
+  }
+
+  // glNamedBufferSubData of the listed vertices (stride floats each), sorted and
+  // merged into runs with gaps of at most kRunGap vertices.
+  void upload_runs(GLuint buffer, const std::vector<float>& data, int stride, std::vector<int>& vertices) {
+    if (vertices.empty()) return;
+    std::sort(vertices.begin(), vertices.end());
+    constexpr int kRunGap = 32;
+    std::size_t a = 0;
+    while (a < vertices.size()) {
+      std::size_t b = a;
+      while (b + 1 < vertices.size() && vertices[b + 1] - vertices[b] <= kRunGap) ++b;
+      const int lo = vertices[a], hi = vertices[b];
+      const std::size_t bytes = sizeof(float) * static_cast<std::size_t>(stride);
+      glNamedBufferSubData(buffer, static_cast<GLintptr>(static_cast<std::size_t>(lo) * bytes),
+                           static_cast<GLsizeiptr>(static_cast<std::size_t>(hi - lo + 1) * bytes),
+                           data.data() + static_cast<std::size_t>(stride) * static_cast<std::size_t>(lo));
+      a = b + 1;
+    }
   }
 
   // The grade halo (render.h): wall vertices near a wire node take its grade colour.
@@ -517,17 +647,21 @@ struct Renderer::Impl {
             (nodes[n] - nodes[last]).norm() < 0.25 * halo)
           continue;
         last = n;
-        const int reach = static_cast<int>(std::ceil(halo / grid.cell));
-        const auto c = grid.cell_of(nodes[n]);
-        for (int k = std::max(0, c[2] - reach); k <= std::min(grid.dims[2] - 1, c[2] + reach); ++k)
-          for (int j = std::max(0, c[1] - reach); j <= std::min(grid.dims[1] - 1, c[1] + reach); ++j)
-            for (int i = std::max(0, c[0] - reach); i <= std::min(grid.dims[0] - 1, c[0] + reach); ++i) {
+        // The cells the ball of radius `halo` around the node overlaps.
+        const auto c0 = grid.cell_of(nodes[n] - Vec3::Constant(halo));
+        const auto c1 = grid.cell_of(nodes[n] + Vec3::Constant(halo));
+        const double halo2 = halo * halo;
+        for (int k = c0[2]; k <= c1[2]; ++k)
+          for (int j = c0[1]; j <= c1[1]; ++j)
+            for (int i = c0[0]; i <= c1[0]; ++i) {
               const int cell = grid.index(i, j, k);
               for (int e = grid.begin[static_cast<std::size_t>(cell)]; e < grid.begin[static_cast<std::size_t>(cell) + 1]; ++e) {
                 const int v = grid.ids[static_cast<std::size_t>(e)];
                 const std::size_t vi = static_cast<std::size_t>(v);
-                const float d = static_cast<float>((scene->lumen.vertices[vi] - nodes[n]).norm());
-                if (!(d < halo) || !(d < halo_distance[vi])) continue;
+                const double d2 = (scene->lumen.vertices[vi] - nodes[n]).squaredNorm();
+                if (!(d2 < halo2)) continue;
+                const float d = static_cast<float>(std::sqrt(d2));
+                if (!(d < halo_distance[vi])) continue;
                 if (halo_distance[vi] == std::numeric_limits<float>::infinity()) tinted.push_back(v);
                 halo_distance[vi] = d;
                 const float q = d / static_cast<float>(halo), w = 1.0f - q * q;  // fade to the wall colour
@@ -543,9 +677,67 @@ struct Renderer::Impl {
                            colors.data() + 4 * static_cast<std::size_t>(lo));
   }
 
-  void ensure_background(const CArm& carm, double mu) {
-    if (have_background && background_mu == mu && same_projection(background_carm, carm)) return;
-    background = ct_line_integrals(scene->ct, carm, mu);
+  // The background L_ct for (carm, mu). Synchronous: computed now if the cache
+  // does not match. Asynchronous (FluoroSettings::background_async): a worker
+  // thread computes it (at a lower scheduling priority, on the CPUs the calling
+  // thread may use) and the frames meanwhile show the previous background, or
+  // none (zeros) when there is none of this image size; a newer geometry
+  // cancels a job still running for an older one.
+  void ensure_background(const CArm& carm, double mu, bool async) {
+    const auto matches = [&](const CArm& c, double m) { return m == mu && same_projection(c, carm); };
+    if (have_background && matches(background_carm, background_mu)) {
+      stop_job();
+      return;
+    }
+    if (!async) {
+      stop_job();
+      install_background(carm, mu, ct_line_integrals(scene->ct, carm, mu));
+      return;
+    }
+    if (job) {
+      if (job->done.load(std::memory_order_acquire)) {
+        job->thread.join();
+        const bool ours = matches(job->carm, job->mu);
+        if (ours) install_background(carm, mu, std::move(job->result));
+        job.reset();
+        if (ours) return;
+      } else if (matches(job->carm, job->mu)) {
+        return;  // still computing: keep showing what there is
+      } else {
+        stop_job();
+      }
+    }
+    job = std::make_unique<BackgroundJob>();
+    job->carm = carm;
+    job->mu = mu;
+    BackgroundJob* j = job.get();
+    const anatomy::Volume* ct = &scene->ct;
+    job->thread = std::thread([j, ct] {
+      setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), 10);  // per-thread nice (setpriority(2))
+      j->result = ct_line_integrals(*ct, j->carm, j->mu, &j->cancel);
+      j->done.store(true, std::memory_order_release);
+    });
+    if (background_w != carm.pixels_u || background_h != carm.pixels_v) {
+      // Nothing of this size to show meanwhile: no background.
+      have_background = false;
+      background.assign(static_cast<std::size_t>(carm.pixels_u) * static_cast<std::size_t>(carm.pixels_v), 0.0f);
+      background_min = background_max = 0.0f;
+      upload_background_texture(carm.pixels_u, carm.pixels_v);
+    }
+  }
+
+  bool background_pending() const { return job != nullptr; }
+  bool background_ready() const { return job != nullptr && job->done.load(std::memory_order_acquire); }
+
+  void stop_job() {
+    if (!job) return;
+    job->cancel.store(true, std::memory_order_relaxed);
+    job->thread.join();
+    job.reset();
+  }
+
+  void install_background(const CArm& carm, double mu, std::vector<float> values) {
+    background = std::move(values);
     background_carm = carm;
     background_mu = mu;
     have_background = true;
@@ -558,21 +750,52 @@ struct Renderer::Impl {
         background_max = std::max(background_max, l);
       }
     if (background_max == 0.0f) background_min = 0.0f;
-    if (background_tex) glDeleteTextures(1, &background_tex);
-    glCreateTextures(GL_TEXTURE_2D, 1, &background_tex);
-    glTextureStorage2D(background_tex, 1, GL_R32F, carm.pixels_u, carm.pixels_v);
-    glTextureParameteri(background_tex, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
-    glTextureParameteri(background_tex, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+    upload_background_texture(carm.pixels_u, carm.pixels_v);
+  }
+
+  void upload_background_texture(int w, int h) {
+    if (!background_tex || background_w != w || background_h != h) {
+      if (background_tex) glDeleteTextures(1, &background_tex);
+      glCreateTextures(GL_TEXTURE_2D, 1, &background_tex);
+      glTextureStorage2D(background_tex, 1, GL_R32F, w, h);
+      glTextureParameteri(background_tex, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+      glTextureParameteri(background_tex, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+      background_w = w;
+      background_h = h;
+    }
     glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
-    glTextureSubImage2D(background_tex, 0, 0, 0, carm.pixels_u, carm.pixels_v, GL_RED, GL_FLOAT, background.data());
+    glTextureSubImage2D(background_tex, 0, 0, 0, w, h, GL_RED, GL_FLOAT, background.data());
   }
 
   // Renders t_vessel into thickness_rt (bound on return).
-  void thickness_pass(const CArm& carm) {
+  // With `region` (a world box), only the pixels its projection covers (plus a
+  // 2-pixel margin) are cleared and redrawn (scissor); a box reaching behind the
+  // source redraws everything.
+  void thickness_pass(const CArm& carm, const Eigen::AlignedBox3d* region = nullptr) {
     const int W = carm.pixels_u, H = carm.pixels_v;
     thickness_rt.ensure(W, H, GL_R32F, false);
     glBindFramebuffer(GL_FRAMEBUFFER, thickness_rt.fbo);
     glViewport(0, 0, W, H);
+    bool scissor = false;
+    if (region) {
+      Eigen::AlignedBox2d px;
+      bool in_front = true;
+      for (int c = 0; c < 8 && in_front; ++c) {
+        const auto p = project_to_pixel(carm, region->corner(static_cast<Eigen::AlignedBox3d::CornerType>(c)));
+        if (p) px.extend(*p); else in_front = false;
+      }
+      if (in_front) {
+        // Pixel (col, row) has its centre at (col, row), row 0 at the top; GL rows are bottom-up.
+        const int x0 = std::max(0, static_cast<int>(std::floor(px.min().x())) - 2);
+        const int x1 = std::min(W - 1, static_cast<int>(std::ceil(px.max().x())) + 2);
+        const int r0 = std::max(0, static_cast<int>(std::floor(px.min().y())) - 2);
+        const int r1 = std::min(H - 1, static_cast<int>(std::ceil(px.max().y())) + 2);
+        if (x1 < x0 || r1 < r0) return;  // the change projects off the image
+        glEnable(GL_SCISSOR_TEST);
+        glScissor(x0, H - 1 - r1, x1 - x0 + 1, r1 - r0 + 1);
+        scissor = true;
+      }
+    }
     const float zero[4] = {0, 0, 0, 0};
     glClearBufferfv(GL_COLOR, 0, zero);
     glDisable(GL_DEPTH_TEST);
@@ -594,6 +817,7 @@ struct Renderer::Impl {
     glDrawElements(GL_TRIANGLES, static_cast<GLsizei>(scene->lumen.facets.size() * 3), GL_UNSIGNED_INT, nullptr);
     glFrontFace(GL_CCW);
     glDisable(GL_BLEND);
+    if (scissor) glDisable(GL_SCISSOR_TEST);
   }
 
   void wire_pass(const RenderSnapshot& s, const FluoroSettings& fs) {
@@ -676,7 +900,8 @@ Renderer::Renderer(std::shared_ptr<const Scene> scene, const ContextParams& cont
   const Scene& sc = *m.scene;
   const std::size_t nv = sc.lumen.vertices.size();
   m.base_positions.resize(nv * 3);
-  std::vector<float> normals(nv * 3);
+  std::vector<float>& normals = m.base_normals;
+  normals.resize(nv * 3);
   std::vector<float>& colors = m.colors;
   colors.resize(nv * 4);
   m.halo_distance.assign(nv, std::numeric_limits<float>::infinity());
@@ -691,6 +916,18 @@ Renderer::Renderer(std::shared_ptr<const Scene> scene, const ContextParams& cont
     colors[4 * i + 3] = 1.0f;
   }
   m.positions = m.base_positions;
+  m.normals = m.base_normals;
+  m.mark.assign(nv, 0);
+  m.vertex_facet_begin.assign(nv + 1, 0);
+  for (const auto& f : sc.lumen.facets)
+    for (int v : f) ++m.vertex_facet_begin[static_cast<std::size_t>(v) + 1];
+  for (std::size_t i = 1; i <= nv; ++i) m.vertex_facet_begin[i] += m.vertex_facet_begin[i - 1];
+  m.vertex_facets.resize(sc.lumen.facets.size() * 3);
+  {
+    std::vector<int> fill(m.vertex_facet_begin.begin(), m.vertex_facet_begin.end() - 1);
+    for (std::size_t f = 0; f < sc.lumen.facets.size(); ++f)
+      for (int v : sc.lumen.facets[f]) m.vertex_facets[static_cast<std::size_t>(fill[static_cast<std::size_t>(v)]++)] = static_cast<int>(f);
+  }
   std::vector<std::uint32_t> indices;
   indices.reserve(sc.lumen.facets.size() * 3);
   for (const auto& f : sc.lumen.facets)
@@ -698,7 +935,7 @@ Renderer::Renderer(std::shared_ptr<const Scene> scene, const ContextParams& cont
   glCreateBuffers(1, &m.lumen_pos);
   glNamedBufferData(m.lumen_pos, static_cast<GLsizeiptr>(m.positions.size() * 4), m.positions.data(), GL_DYNAMIC_DRAW);
   glCreateBuffers(1, &m.lumen_normal);
-  glNamedBufferData(m.lumen_normal, static_cast<GLsizeiptr>(normals.size() * 4), normals.data(), GL_STATIC_DRAW);
+  glNamedBufferData(m.lumen_normal, static_cast<GLsizeiptr>(normals.size() * 4), normals.data(), GL_DYNAMIC_DRAW);
   glCreateBuffers(1, &m.lumen_color);
   glNamedBufferData(m.lumen_color, static_cast<GLsizeiptr>(colors.size() * 4), colors.data(), GL_DYNAMIC_DRAW);
   glCreateBuffers(1, &m.lumen_index);
@@ -757,11 +994,14 @@ Renderer::~Renderer() {
   m.view_rt.release();
 }
 
+bool Renderer::background_pending() const { return impl_->background_pending(); }
+bool Renderer::background_ready() const { return impl_->background_ready(); }
+
 std::string Renderer::gl_renderer() const { return impl_->context.renderer(); }
 
 const std::vector<float>& Renderer::background_line_integral(const CArm& carm, double mu_water_per_m) {
   impl_->context.make_current();
-  impl_->ensure_background(carm, mu_water_per_m);
+  impl_->ensure_background(carm, mu_water_per_m, false);
   return impl_->background;
 }
 
@@ -771,6 +1011,10 @@ std::vector<float> Renderer::vessel_thickness(const RenderSnapshot& snapshot) {
   m.context.make_current();
   m.upload_wall(snapshot);
   m.thickness_pass(snapshot.carm);
+  m.dirty.setEmpty();
+  m.thickness_valid = true;
+  m.thickness_carm = snapshot.carm;
+  m.thickness_wall_version = m.wall_version;
   const int W = snapshot.carm.pixels_u, H = snapshot.carm.pixels_v;
   std::vector<float> gl_rows(static_cast<std::size_t>(W) * static_cast<std::size_t>(H)), out(gl_rows.size());
   glPixelStorei(GL_PACK_ALIGNMENT, 1);
@@ -781,13 +1025,38 @@ std::vector<float> Renderer::vessel_thickness(const RenderSnapshot& snapshot) {
   return out;
 }
 
+std::vector<Eigen::Vector3f> Renderer::deformed_normals(const RenderSnapshot& snapshot) {
+  Impl& m = *impl_;
+  m.context.make_current();
+  m.upload_wall(snapshot);
+  std::vector<Eigen::Vector3f> out(m.normals.size() / 3);
+  for (std::size_t i = 0; i < out.size(); ++i) out[i] = Eigen::Vector3f(m.normals[3 * i], m.normals[3 * i + 1], m.normals[3 * i + 2]);
+  return out;
+}
+
 Frame Renderer::render_fluoro(const RenderSnapshot& s, const FluoroSettings& fs) {
   Impl& m = *impl_;
   validate_carm(s.carm);
   m.context.make_current();
-  m.ensure_background(s.carm, fs.mu_water_per_m);
+  m.ensure_background(s.carm, fs.mu_water_per_m, fs.background_async);
   m.upload_wall(s);
-  m.thickness_pass(s.carm);
+  const double level = s.contrast_on ? std::clamp(s.contrast_level, 0.0, 1.0) : 0.0;
+  const bool contrast = level * fs.mu_contrast_per_m > 0.0;
+  // Without contrast the vessel does not show: no pass. With contrast the chord
+  // layer is redrawn only when the wall or the geometry changed since it was drawn.
+  // When only the wall moved, only the pixels the changed facets project to
+  // (before and after) are redrawn: the rest of the layer is still exact.
+  if (contrast && !(m.thickness_valid && m.thickness_wall_version == m.wall_version &&
+                    same_projection(m.thickness_carm, s.carm))) {
+    if (m.thickness_valid && same_projection(m.thickness_carm, s.carm) && !m.dirty.isEmpty())
+      m.thickness_pass(s.carm, &m.dirty);
+    else
+      m.thickness_pass(s.carm);
+    m.thickness_valid = true;
+    m.thickness_carm = s.carm;
+    m.thickness_wall_version = m.wall_version;
+    m.dirty.setEmpty();
+  }
   m.wire_pass(s, fs);
   const int W = s.carm.pixels_u, H = s.carm.pixels_v;
   m.fluoro_rt.ensure(W, H, GL_RGBA8, false);
@@ -797,12 +1066,12 @@ Frame Renderer::render_fluoro(const RenderSnapshot& s, const FluoroSettings& fs)
   glDisable(GL_DEPTH_TEST);
   glUseProgram(m.composite_prog);
   glBindTextureUnit(0, m.background_tex);
+  m.thickness_rt.ensure(W, H, GL_R32F, false);  // bound even when skipped (the shader does not read it then)
   glBindTextureUnit(1, m.thickness_rt.tex);
   glBindTextureUnit(2, m.wire_rt.tex);
   glUniform1i(uniform(m.composite_prog, "background"), 0);
   glUniform1i(uniform(m.composite_prog, "thickness"), 1);
   glUniform1i(uniform(m.composite_prog, "wire"), 2);
-  const double level = s.contrast_on ? std::clamp(s.contrast_level, 0.0, 1.0) : 0.0;
   glUniform1f(uniform(m.composite_prog, "contrast_mu"), static_cast<float>(level * fs.mu_contrast_per_m));
   glUniform1f(uniform(m.composite_prog, "photons"), static_cast<float>(std::max(0.0, fs.photons_per_pixel)));
   const std::uint64_t seed = splitmix64(fs.noise_seed ^ splitmix64(s.frame_index));
