@@ -27,6 +27,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <thread>
 
 #include "engine/anatomy/bake.h"
 #include "engine/error.h"
@@ -39,6 +40,8 @@
 #include "trainer/scenario.h"
 #include "trainer/scenario_model.h"
 #include "trainer/session.h"
+#include "trainer/snapshot.h"
+#include "trainer/visual.h"
 
 namespace {
 
@@ -422,7 +425,10 @@ options:
   --max-time-s S         stop after S simulated seconds (default: the scenario's limits.time_s)
   --target N             the active target, 0-based (default 0)
   --bind ADDR            --udp: address to listen on (default 127.0.0.1)
-  --no-render            no visual thread (the default in this build)
+  --render               run the visual thread (synthetic fluoroscopy and 3D view, EGL
+                         headless, 30 Hz); the last frames go into the report
+  --frames DIR           --render: also write every rendered frame as PNG into DIR
+  --no-render            no visual thread (the default)
   --cache DIR            bake cache (default out/cache); --no-cache disables it
   --help                 this text
 
@@ -547,6 +553,8 @@ int run_command(const std::vector<std::string>& args) {
   std::optional<bool> realtime;
   double max_time = 0.0;
   int target = 0;
+  bool with_render = false;
+  std::string frames_dir;
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     auto value = [&]() -> const std::string& {
@@ -578,7 +586,12 @@ int run_command(const std::vector<std::string>& args) {
       if (!(max_time > 0.0)) throw UsageError("--max-time-s: expected a time > 0");
     } else if (a == "--target") {
       target = parse_int(a, value(), 0);
+    } else if (a == "--render") {
+      with_render = true;
+    } else if (a == "--frames") {
+      frames_dir = value();
     } else if (a == "--no-render") {
+      with_render = false;
     } else if (a == "--cache") {
       cache_dir = value();
     } else if (a == "--no-cache") {
@@ -594,6 +607,7 @@ int run_command(const std::vector<std::string>& args) {
   if (scenario_path.empty()) throw UsageError("run: no scenario file (see endotrainer run --help)");
   if (script_path.empty() == (udp_port < 0)) throw UsageError("run: give exactly one input: --script FILE or --udp PORT");
   if (udp_port >= 0 && realtime == false) throw UsageError("run: --udp is a live device: it runs in real time (drop --fast)");
+  if (!frames_dir.empty() && !with_render) throw UsageError("run: --frames needs --render");
   const bool rt = realtime.value_or(udp_port >= 0);
 
   const Scenario scenario = load_scenario(scenario_path);
@@ -634,12 +648,56 @@ int run_command(const std::vector<std::string>& args) {
     cfg.device = udp.get();
     cfg.input_detail = "udp " + bind + ":" + std::to_string(udp_port);
   }
+  // The visual thread (optional): it renders the latest published snapshot
+  // at its own rate; no EGL means no video, not a failed session.
+  std::unique_ptr<VisualThread> visual;
+  std::unique_ptr<VisualPublisher> publisher;
+  if (with_render) {
+    if (!frames_dir.empty()) std::filesystem::create_directories(frames_dir);
+    endo::render::RenderSnapshot prototype;
+    prepare_render_snapshot(*sm.model, prototype);
+    VisualParams vp;
+    vp.width = 640;
+    vp.height = 480;
+    vp.cpu = 0;  // off the haptic loop's CPU (LoopConfig::cpu = 1)
+    vp.png_dir = frames_dir;
+    visual = std::make_unique<VisualThread>(std::make_shared<const endo::render::Scene>(make_model_scene(*sm.model)),
+                                            prototype, vp);
+    if (visual->start()) {
+      publisher = std::make_unique<VisualPublisher>(*visual, sm, static_cast<std::size_t>(target));
+      cfg.publisher = publisher.get();
+      std::fprintf(stderr, "render: visual thread on %s\n", visual->gl_renderer().c_str());
+    } else {
+      std::fprintf(stderr, "render: no visual thread (%s); the session runs without video\n", visual->error().c_str());
+      visual.reset();
+    }
+  }
   SessionProgressPrinter printer(script ? script->duration_s() : 0.0);
   cfg.on_progress = [&printer](const SessionProgress& p) { printer(p); };
   install_stop_handlers();
   std::fprintf(stderr, "session: %s, %s, recording to %s\n", session_mode_name(cfg.mode), cfg.input_detail.c_str(), db_path.c_str());
   const SessionResult r = run_session(sm, cfg);
   printer.done();
+  std::vector<KeyFrame> key_frames;
+  if (visual) {
+    // Let the visual thread draw the last published state before stopping it.
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    visual->stop();
+    const VisualStats vs = visual->stats();
+    std::fprintf(stderr, "render: %llu frames rendered, %llu ticks skipped, %llu late, %llu errors%s%s\n",
+                 static_cast<unsigned long long>(vs.frames_rendered), static_cast<unsigned long long>(vs.frames_skipped),
+                 static_cast<unsigned long long>(vs.late_ticks), static_cast<unsigned long long>(vs.errors),
+                 vs.last_error.empty() ? "" : ": ", vs.last_error.c_str());
+    for (VisualView view : {VisualView::Fluoro, VisualView::View3d}) {
+      const auto png = visual->latest_png(view);
+      if (!png) continue;
+      KeyFrame k;
+      k.time_s = r.sim_time_s;
+      k.caption = std::string(view == VisualView::Fluoro ? "fluoroscopy" : "3D view") + " at the end of the session";
+      k.png.assign(png->begin(), png->end());
+      key_frames.push_back(std::move(k));
+    }
+  }
 
   std::printf("session %lld: %s (%s)\n", static_cast<long long>(r.session_id), session_status_name(r.status), r.message.c_str());
   std::printf("  %lld steps, %.3f s simulated in %.2f s (%.1fx real time), final state digest %016llx\n",
@@ -666,6 +724,7 @@ int run_command(const std::vector<std::string>& args) {
   report.score = r.score;
   report.centerline = &sm.bake.model->centerline;
   report.lumen = &sm.bake.model->lumen;
+  report.key_frames = std::move(key_frames);
   const std::vector<std::string> files = write_report(report, out_dir);
   std::printf("report: %s\n", files.size() > 1 ? files[1].c_str() : out_dir.c_str());
   for (const std::string& f : files) std::printf("  %s\n", f.c_str());

@@ -17,6 +17,8 @@
 #include "trainer/haptic_stepper.h"
 #include "trainer/offline.h"
 #include "trainer/sampling.h"
+#include "trainer/snapshot.h"
+#include "trainer/visual.h"
 
 namespace endo::trainer {
 
@@ -274,6 +276,41 @@ Input RecordedInputController::next(const ControlContext&, Aux& aux) noexcept {
   if (next_ < inputs_.size()) ++next_;
   aux = r.aux;
   return r.input;
+}
+
+struct VisualPublisher::Extras {
+  SnapshotExtras value;
+};
+
+VisualPublisher::VisualPublisher(VisualThread& visual, const ScenarioModel& sm, std::size_t target_index,
+                                 std::uint32_t every)
+    : visual_(visual), every_(std::max<std::uint32_t>(every, 1)), dt_(sm.model->params.dt),
+      extras_(std::make_shared<Extras>()) {
+  SnapshotExtras& e = extras_->value;
+  e.carm.primary_rad = sm.scenario.imaging.primary_angle;
+  e.carm.secondary_rad = sm.scenario.imaging.secondary_angle;
+  const auto& lumen = sm.model->anatomy->lumen;
+  if (!lumen.vertices.empty()) {
+    Eigen::Vector3d lo = lumen.vertices.front(), hi = lo;
+    for (const auto& v : lumen.vertices) {
+      lo = lo.cwiseMin(v);
+      hi = hi.cwiseMax(v);
+    }
+    e.carm.isocenter = 0.5 * (lo + hi);
+  }
+  if (target_index < sm.scenario.targets.size()) {
+    e.target = sm.scenario.targets[target_index].point;
+    e.target_radius_m = sm.scenario.targets[target_index].success_radius;
+  }
+}
+
+void VisualPublisher::publish(const StepView& view) noexcept {
+  SnapshotExtras& e = extras_->value;
+  if (view.sample.fluoroscopy_on) e.fluoro_time_s += dt_;
+  e.contrast_on = view.sample.contrast_flow > 0.0;
+  if (view.step % every_ != 0) return;
+  fill_render_snapshot(view.model, view.state, view.output, e, visual_.write_snapshot());
+  visual_.publish();
 }
 
 const char* session_mode_name(SessionMode mode) { return mode == SessionMode::Fast ? "fast" : "realtime"; }

@@ -43,6 +43,7 @@
 #include <atomic>
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -126,6 +127,28 @@ class SnapshotPublisher {
  public:
   virtual ~SnapshotPublisher() = default;
   virtual void publish(const StepView& view) noexcept = 0;
+};
+
+class VisualThread;  // trainer/visual.h
+
+// The visual thread's publisher (trainer/visual.h, trainer/snapshot.h): every
+// `every` steps it fills the VisualThread's snapshot slot from the live state
+// (fill_render_snapshot: allocation-free once prepared) and publishes it;
+// between publications it only accumulates the fluoroscopy time. The C-arm
+// takes the scenario's imaging angles, centred on the lumen's bounding box;
+// the active target is drawn.
+class VisualPublisher final : public SnapshotPublisher {
+ public:
+  // The VisualThread's prototype must come from prepare_render_snapshot(*sm.model, …).
+  VisualPublisher(VisualThread& visual, const ScenarioModel& sm, std::size_t target_index, std::uint32_t every = 8);
+  void publish(const StepView& view) noexcept override;
+
+ private:
+  VisualThread& visual_;
+  std::uint32_t every_;
+  double dt_;
+  struct Extras;
+  std::shared_ptr<Extras> extras_;
 };
 
 // ---------------------------------------------------------------------------

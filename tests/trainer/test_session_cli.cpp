@@ -165,6 +165,30 @@ TEST_F(SessionCli, RunReplayScoreAndTheirExitCodes) {
   EXPECT_NE(changed.err.find("changed since it was recorded"), std::string::npos) << changed.err;
 }
 
+TEST_F(SessionCli, RenderPutsTheLastFramesIntoTheReport) {
+  fs::remove_all(kWork / "report3");
+  fs::remove_all(kWork / "frames");
+  const Outcome r = endotrainer({"run", "scenarios/small.yaml", "--script", "push.txt", "--db", "render.sqlite", "--cache",
+                                 "cache", "--out", "report3", "--render", "--frames", "frames", "--max-time-s", "1"});
+  ASSERT_EQ(r.code, 3) << r.out << r.err;
+  const std::string html = slurp(kWork / "report3" / "report.html");
+  if (r.err.find("render: visual thread on") != std::string::npos) {
+    // The final fluoroscopy and 3D frames are the report's key frames, and
+    // every rendered frame is a numbered PNG.
+    std::size_t pngs = 0;
+    for (std::size_t at = html.find("data:image/png"); at != std::string::npos; at = html.find("data:image/png", at + 1)) ++pngs;
+    EXPECT_EQ(pngs, 2u);
+    EXPECT_NE(html.find("fluoroscopy at the end of the session"), std::string::npos);
+    EXPECT_TRUE(fs::exists(kWork / "frames" / "fluoro_000001.png"));
+    EXPECT_TRUE(fs::exists(kWork / "frames" / "view3d_000001.png"));
+  } else {
+    // Without EGL the session runs without video and says so.
+    EXPECT_NE(r.err.find("render: no visual thread"), std::string::npos) << r.err;
+    EXPECT_EQ(html.find("data:image/png"), std::string::npos);
+  }
+  EXPECT_EQ(endotrainer({"run", "scenarios/small.yaml", "--script", "push.txt", "--frames", "x"}).code, 2);
+}
+
 TEST_F(SessionCli, SigintFinishesTheSessionAsIncomplete) {
   const fs::path db = kWork / "int.sqlite";
   for (const char* f : {"", "-wal", "-shm"}) fs::remove(db.string() + f);
