@@ -3,7 +3,7 @@
 //   endotrainer bake --phantom renal|arch [options]      generate and bake a phantom
 //   endotrainer bake --volume FILE --seed-mm X,Y,Z … --entry-mm X,Y,Z [options]
 //   endotrainer bake --surface FILE --units mm --entry-mm X,Y,Z [options]
-//   endotrainer run SCENARIO --script FILE | --udp PORT [options]
+//   endotrainer run SCENARIO --autopilot | --script FILE | --udp PORT [options]
 //   endotrainer replay DB [--session ID]
 //   endotrainer score DB [--session ID]
 //   endotrainer report DB [--session ID] [--out DIR]
@@ -34,6 +34,7 @@
 #include "engine/file_util.h"
 #include "haptics/scripted_device.h"
 #include "haptics/udp_device.h"
+#include "trainer/autopilot.h"
 #include "trainer/library.h"
 #include "trainer/recorder.h"
 #include "trainer/report.h"
@@ -83,7 +84,7 @@ options:
 constexpr const char* kHelp = R"(usage: endotrainer COMMAND [options]
 
 commands:
-  run         run a training session (script or live UDP device), record it, score it, report it
+  run         run a training session (autopilot, script or live UDP device), record, score and report it
   replay      re-run a recorded session from its inputs and check it bit for bit
   score       recompute, store and print the score of a recorded session
   report      write the JSON + HTML report of a recorded session
@@ -412,13 +413,15 @@ every step to the session database, print the metrics and the score against
 the scenario's rubric, and write the session report (JSON + HTML).
 
 INPUT (one of):
+  --autopilot            the autopilot (trainer/autopilot.h): advances along the centerline
+                         path to the active target, turns the tip into each branch, holds
   --script FILE          a coaxial device script (t_s insertion_mm rotation_deg [buttons];
                          buttons bit 0 = fluoroscopy pedal, bit 1 = contrast injector)
   --udp PORT             a live device over UDP (docs/udp-device-protocol.md), force
                          feedback through force safety; real time only
 options:
   --realtime             step on the 1 kHz real-time loop (default for --udp)
-  --fast                 step as fast as possible, headless (default for --script)
+  --fast                 step as fast as possible, headless (default for --autopilot, --script)
   --db FILE              session database (default out/sessions.sqlite; its folder is created)
   --out DIR              where the report goes (report.json, report.html; default out/report)
   --trainee NAME         record the session under this trainee
@@ -432,8 +435,9 @@ options:
   --cache DIR            bake cache (default out/cache); --no-cache disables it
   --help                 this text
 
-The session ends when the script has run out, at the time limit, when a live
-device's tip has stayed at the target for 1 s, or on SIGINT/SIGTERM (Ctrl-C):
+The session ends when the autopilot has held the target (or given up), when the
+script has run out, at the time limit, when a live device's tip has stayed at
+the target for 1 s, or on SIGINT/SIGTERM (Ctrl-C):
 the session is then finished cleanly and recorded as incomplete.
 
 exit codes: 0 completed and passed, 1 bad input, 2 usage, 3 completed but not
@@ -550,6 +554,7 @@ int run_command(const std::vector<std::string>& args) {
   std::string scenario_path, script_path, db_path = "out/sessions.sqlite", trainee, cache_dir = "out/cache";
   std::string bind = "127.0.0.1", out_dir = "out/report";
   int udp_port = -1;
+  bool autopilot = false;
   std::optional<bool> realtime;
   double max_time = 0.0;
   int target = 0;
@@ -564,6 +569,8 @@ int run_command(const std::vector<std::string>& args) {
     if (a == "--help" || a == "-h") {
       std::fputs(kRunHelp, stdout);
       return kOk;
+    } else if (a == "--autopilot") {
+      autopilot = true;
     } else if (a == "--script") {
       script_path = value();
     } else if (a == "--udp") {
@@ -605,7 +612,8 @@ int run_command(const std::vector<std::string>& args) {
     }
   }
   if (scenario_path.empty()) throw UsageError("run: no scenario file (see endotrainer run --help)");
-  if (script_path.empty() == (udp_port < 0)) throw UsageError("run: give exactly one input: --script FILE or --udp PORT");
+  if (static_cast<int>(autopilot) + static_cast<int>(!script_path.empty()) + static_cast<int>(udp_port >= 0) != 1)
+    throw UsageError("run: give exactly one input: --autopilot, --script FILE or --udp PORT");
   if (udp_port >= 0 && realtime == false) throw UsageError("run: --udp is a live device: it runs in real time (drop --fast)");
   if (!frames_dir.empty() && !with_render) throw UsageError("run: --frames needs --render");
   const bool rt = realtime.value_or(udp_port >= 0);
@@ -629,6 +637,8 @@ int run_command(const std::vector<std::string>& args) {
                sm.model->params.rod_nodes, sm.working_length * 1e3, sm.bake.model->lumen.facets.size(),
                sm.bake.model->wall.tets.size(), sm.bake.from_cache ? " (anatomy from cache)" : "");
 
+  std::unique_ptr<Autopilot> pilot;
+  if (autopilot) pilot = std::make_unique<Autopilot>(*sm.model, sm.scenario, static_cast<std::size_t>(target));
   std::unique_ptr<endo::haptics::UdpDevice> udp;
   SessionConfig cfg;
   cfg.mode = rt ? SessionMode::Realtime : SessionMode::Fast;
@@ -637,7 +647,10 @@ int run_command(const std::vector<std::string>& args) {
   cfg.max_time_s = max_time;
   cfg.target_index = static_cast<std::size_t>(target);
   cfg.stop_signal = &g_stop_signal;
-  if (script) {
+  if (pilot) {
+    cfg.controller = pilot.get();
+    cfg.input_detail = "autopilot";
+  } else if (script) {
     cfg.controller = script.get();
     cfg.input_detail = script_path;
   } else {
@@ -699,7 +712,10 @@ int run_command(const std::vector<std::string>& args) {
     }
   }
 
-  std::printf("session %lld: %s (%s)\n", static_cast<long long>(r.session_id), session_status_name(r.status), r.message.c_str());
+  std::string how = r.message;
+  if (pilot && r.reason == StopReason::ControllerFinished)
+    how += pilot->reached() ? ": the autopilot reached and held the target" : ": the autopilot gave up";
+  std::printf("session %lld: %s (%s)\n", static_cast<long long>(r.session_id), session_status_name(r.status), how.c_str());
   std::printf("  %lld steps, %.3f s simulated in %.2f s (%.1fx real time), final state digest %016llx\n",
               static_cast<long long>(r.steps), r.sim_time_s, r.wall_s, r.wall_s > 0 ? r.sim_time_s / r.wall_s : 0.0,
               static_cast<unsigned long long>(r.final_digest));
