@@ -5,9 +5,10 @@
 //   BM_SessionSmallRenal       the decimated small renal phantom of the step
 //                              tests (151-node test wire), 4 s scripted push
 //   BM_SessionRenalScenario    scenarios/renal_artery_cannulation.yaml as
-//                              `endotrainer run` builds it (bake cached in
-//                              out/cache of the source tree), 10 s scripted
-//                              push into the aorta. Skipped (with a message)
+//                              `endotrainer run --autopilot --fast` (scripts/run)
+//                              runs it: bake cached in out/cache of the source
+//                              tree, the autopilot to the target and its hold.
+//                              Skipped (with a message)
 //                              when ENDO_BENCH_RENAL is not set: the full bake
 //                              takes minutes without a cache.
 #include <benchmark/benchmark.h>
@@ -21,6 +22,7 @@
 #include <string>
 
 #include "haptics/scripted_device.h"
+#include "trainer/autopilot.h"
 #include "tests/step/step_fixtures.h"
 #include "trainer/offline.h"
 #include "trainer/recorder.h"
@@ -40,16 +42,18 @@ std::string temp_db(const char* tag) {
   return p.string();
 }
 
-void run(benchmark::State& bs, const ScenarioModel& sm, const char* script_text, const char* tag) {
+// Runs sessions from make_controller() and reports x real time.
+template <class MakeController>
+void run_sessions(benchmark::State& bs, const ScenarioModel& sm, MakeController make_controller, const char* tag) {
   const std::string db_path = temp_db(tag);
   double sim = 0.0, wall = 0.0, cpu = 0.0;
   std::int64_t steps = 0;
   for (auto _ : bs) {
     SessionDatabase db(db_path);
-    ScriptController c(haptics::parse_script(script_text, haptics::DeviceKind::Coaxial2Dof, "bench script"));
+    auto c = make_controller();
     SessionConfig cfg;
     cfg.mode = SessionMode::Fast;
-    cfg.controller = &c;
+    cfg.controller = c.get();
     cfg.db = &db;
     const SessionResult r = run_session(sm, cfg);
     sim += r.sim_time_s;
@@ -62,7 +66,18 @@ void run(benchmark::State& bs, const ScenarioModel& sm, const char* script_text,
   bs.counters["us_per_step"] = steps > 0 ? wall / static_cast<double>(steps) * 1e6 : 0.0;
   // The haptic thread's CPU time: what the step costs when the machine is shared.
   bs.counters["x_real_time_cpu"] = cpu > 0.0 ? sim / cpu : 0.0;
+  bs.counters["sim_s"] = sim / static_cast<double>(bs.iterations());
   for (const char* suffix : {"", "-wal", "-shm"}) std::filesystem::remove(db_path + suffix);
+}
+
+void run(benchmark::State& bs, const ScenarioModel& sm, const char* script_text, const char* tag) {
+  run_sessions(
+      bs, sm,
+      [script_text] {
+        return std::make_unique<ScriptController>(
+            haptics::parse_script(script_text, haptics::DeviceKind::Coaxial2Dof, "bench script"));
+      },
+      tag);
 }
 
 void BM_SessionSmallRenal(benchmark::State& bs) {
@@ -111,7 +126,7 @@ void BM_SessionRenalScenario(benchmark::State& bs) {
     mo.cache_dir = root + "/out/cache";
     return build_scenario_model(load_scenario(root + "/scenarios/renal_artery_cannulation.yaml"), mo);
   }();
-  run(bs, sm, "0 0 0 1\n10 250 360 1\n", "renal");
+  run_sessions(bs, sm, [] { return std::make_unique<Autopilot>(*sm.model, sm.scenario, 0); }, "renal");
 }
 BENCHMARK(BM_SessionRenalScenario)->Unit(benchmark::kSecond)->Iterations(1)->Repetitions(2)->UseRealTime();
 
