@@ -157,6 +157,21 @@ TEST_F(SessionCli, RunReplayScoreAndTheirExitCodes) {
   EXPECT_EQ(bad.code, 5) << bad.out << bad.err;
   EXPECT_NE(bad.out.find("first at step 310: tip_position.x"), std::string::npos) << bad.out;
 
+  // The autopilot: 2 s of it (the time limit ends the session), replayed bit for bit.
+  for (const char* f : {"ap.sqlite", "ap.sqlite-wal", "ap.sqlite-shm"}) fs::remove(kWork / f);
+  const Outcome ap = endotrainer({"run", "scenarios/small.yaml", "--autopilot", "--max-time-s", "2", "--db", "ap.sqlite",
+                                  "--cache", "cache", "--out", "report_ap"});
+  EXPECT_EQ(ap.code, 3) << ap.out << ap.err;  // target not reached in 2 s
+  EXPECT_NE(ap.out.find("complete (time limit reached)"), std::string::npos) << ap.out;
+  {
+    endo::trainer::SessionDatabase adb((kWork / "ap.sqlite").string());
+    const auto info = adb.session(1);
+    EXPECT_EQ(info.input_source, "autopilot");
+    EXPECT_EQ(info.samples, 2000);
+  }
+  const Outcome ap_replay = endotrainer({"replay", "ap.sqlite", "--cache", "cache"});
+  EXPECT_EQ(ap_replay.code, 0) << ap_replay.out << ap_replay.err;
+
   // The scenario file edited since: refused (bad input).
   write_scenario(kWork / "scenarios" / "small.yaml", 1.4);
   const Outcome changed = endotrainer({"replay", "s.sqlite", "--session", "1", "--cache", "cache"});
