@@ -25,8 +25,12 @@ namespace {
 namespace fs = std::filesystem;
 
 // Tests run in <build>/tests (tests/CMakeLists.txt); the command is <build>/bin/endotrainer.
+// ctest runs the tests of this file as parallel processes: each test works in
+// its own folder (kWork, set per test); they share the bake cache (its writes
+// are atomic, engine/file_util.h).
 const fs::path kBinary = fs::absolute("../bin/endotrainer");
-const fs::path kWork = fs::absolute("session_cli");
+const fs::path kRoot = fs::absolute("session_cli");
+fs::path kWork;
 
 struct Outcome {
   int code = -1;
@@ -90,17 +94,20 @@ void write_scenario(const fs::path& path, double max_force_n = 1.5) {
 
 class SessionCli : public ::testing::Test {
  protected:
-  static void SetUpTestSuite() {
+  void SetUp() override {
+    if (!fs::exists(kBinary)) GTEST_SKIP() << kBinary << " is not built (build the endotrainer target)";
+    kWork = kRoot / ::testing::UnitTest::GetInstance()->current_test_info()->name();
+    fs::remove_all(kWork);
     fs::create_directories(kWork / "scenarios");
-    fs::remove(kWork / "assets");
+    fs::create_directories(kRoot / "cache");
     fs::create_directory_symlink(fs::path(ENDO_SOURCE_DIR) / "assets", kWork / "assets");
+    fs::create_directory_symlink(kRoot / "cache", kWork / "cache");
     write_scenario(kWork / "scenarios" / "small.yaml");
     std::ofstream(kWork / "push.txt") << "0 0 0 0\n0.5 12 0 1\n1.5 37 90 0\n";
     std::ofstream(kWork / "long.txt") << "0 0 0 0\n300 150 180 0\n";
-    for (const char* f : {"s.sqlite", "s.sqlite-wal", "s.sqlite-shm"}) fs::remove(kWork / f);
   }
-  void SetUp() override {
-    if (!fs::exists(kBinary)) GTEST_SKIP() << kBinary << " is not built (build the endotrainer target)";
+  void TearDown() override {
+    if (!HasFailure() && !kWork.empty()) fs::remove_all(kWork);  // kept for inspection when a test failed
   }
 };
 
@@ -121,7 +128,6 @@ TEST_F(SessionCli, UsageAndHelp) {
 
 TEST_F(SessionCli, RunReplayScoreAndTheirExitCodes) {
   // The target is not reached in 1.5 s: completed but not passed.
-  fs::remove_all(kWork / "report1");
   const Outcome run = endotrainer(
       {"run", "scenarios/small.yaml", "--script", "push.txt", "--db", "s.sqlite", "--cache", "cache", "--out", "report1"});
   ASSERT_EQ(run.code, 3) << run.out << run.err;
@@ -158,7 +164,6 @@ TEST_F(SessionCli, RunReplayScoreAndTheirExitCodes) {
   EXPECT_NE(bad.out.find("first at step 310: tip_position.x"), std::string::npos) << bad.out;
 
   // The autopilot: 2 s of it (the time limit ends the session), replayed bit for bit.
-  for (const char* f : {"ap.sqlite", "ap.sqlite-wal", "ap.sqlite-shm"}) fs::remove(kWork / f);
   const Outcome ap = endotrainer({"run", "scenarios/small.yaml", "--autopilot", "--max-time-s", "2", "--db", "ap.sqlite",
                                   "--cache", "cache", "--out", "report_ap"});
   EXPECT_EQ(ap.code, 3) << ap.out << ap.err;  // target not reached in 2 s
@@ -181,8 +186,6 @@ TEST_F(SessionCli, RunReplayScoreAndTheirExitCodes) {
 }
 
 TEST_F(SessionCli, RenderPutsTheLastFramesIntoTheReport) {
-  fs::remove_all(kWork / "report3");
-  fs::remove_all(kWork / "frames");
   const Outcome r = endotrainer({"run", "scenarios/small.yaml", "--script", "push.txt", "--db", "render.sqlite", "--cache",
                                  "cache", "--out", "report3", "--render", "--frames", "frames", "--max-time-s", "1"});
   ASSERT_EQ(r.code, 3) << r.out << r.err;
@@ -206,7 +209,6 @@ TEST_F(SessionCli, RenderPutsTheLastFramesIntoTheReport) {
 
 TEST_F(SessionCli, SigintFinishesTheSessionAsIncomplete) {
   const fs::path db = kWork / "int.sqlite";
-  for (const char* f : {"", "-wal", "-shm"}) fs::remove(db.string() + f);
   const pid_t pid = spawn({"run", "scenarios/small.yaml", "--script", "long.txt", "--db", "int.sqlite", "--cache", "cache"},
                           kWork / "out.txt", kWork / "err.txt");
   // Wait until the session has committed a batch (the bake may come first).
@@ -236,7 +238,6 @@ TEST_F(SessionCli, SigintFinishesTheSessionAsIncomplete) {
   EXPECT_TRUE(sessions[0].has_final_digest);
   EXPECT_GT(sessions[0].samples, 0);
   // An incomplete session still gets its report.
-  fs::remove_all(kWork / "report2");
   const Outcome rep = endotrainer({"report", "int.sqlite", "--out", "report2", "--cache", "cache"});
   EXPECT_EQ(rep.code, 0) << rep.out << rep.err;
   EXPECT_NE(slurp(kWork / "report2" / "report.json").find("\"status\":\"incomplete\""), std::string::npos);
