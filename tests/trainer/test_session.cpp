@@ -19,7 +19,7 @@
 #include <string>
 #include <thread>
 
-#include "../step/step_fixtures.h"
+#include "test_session_model.h"
 #include "engine/error.h"
 #include "haptics/scripted_device.h"
 #include "haptics/udp_bridge.h"
@@ -53,7 +53,7 @@ class TempDir {
 const ScenarioModel& small_scenario_model() {
   static const ScenarioModel sm = [] {
     ScenarioModel m;
-    m.model = std::shared_ptr<const Model>(&step_testing::renal_model(), [](const Model*) {});
+    m.model = std::shared_ptr<const Model>(&session_testing::renal_model(), [](const Model*) {});
     Scenario& s = m.scenario;
     s.path = "tests/small_renal.yaml";
     s.id = "small_renal_test";
@@ -62,7 +62,7 @@ const ScenarioModel& small_scenario_model() {
     s.limits.max_force = 1.0;
     s.limits.perforation_force = 2.0;
     s.limits.perforation_dwell = 0.1;
-    const auto& targets = step_testing::renal_anatomy()->targets;
+    const auto& targets = session_testing::renal_anatomy()->targets;
     if (!targets.empty()) {
       ScenarioTarget t;
       t.name = targets.front().first;

@@ -12,7 +12,7 @@
 #include <string>
 
 #include "../allocation_counter.h"
-#include "../step/step_fixtures.h"
+#include "test_session_model.h"
 #include "haptics/scripted_device.h"
 #include "trainer/session.h"
 
@@ -37,7 +37,7 @@ class CountAt final : public SnapshotPublisher {
 
 ScenarioModel small() {
   ScenarioModel m;
-  m.model = std::shared_ptr<const Model>(&step_testing::renal_model(), [](const Model*) {});
+  m.model = std::shared_ptr<const Model>(&session_testing::renal_model(), [](const Model*) {});
   m.scenario.id = "alloc";
   m.scenario.limits.time = 20.0;
   return m;
