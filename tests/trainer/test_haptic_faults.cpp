@@ -259,32 +259,30 @@ TEST(HapticFaults, AnOverrunningStepIsCountedSteppedOnceAndForceSafe) {
   expect_never_a_spike(v, r.safety);
 }
 
-TEST(HapticFaults, ATeleportedHipHasZeroForceAFaultAndNoSpike) {
+// The tip node teleported 141 mm out of the anatomy between two steps. The
+// rod's implicit step pulls it back within the step (its stretch stiffness),
+// so what reaches the contact stage is a tip slammed against the wall: the
+// commanded force jumps, and force safety must turn that into a slewed,
+// clamped ramp — never a spike at the hand — and the simulation must go on.
+// Nodes the slam leaves where no proxy can hold them are proxy faults, reported.
+// (When this test was written the rod step froze instead and the HIP stayed out.)
+TEST(HapticFaults, ATeleportedTipIsNeverASpikeAtTheHand) {
   Rig r(scripted());
   r.stepper.teleport_step = kFaultStep;
   r.stepper.teleport = Eigen::Vector3d(0.1, 0.1, 0.0);  // 141 mm: far outside the phantom
   const auto v = r.run(kFaultStep + 100);
   expect_in_contact_before(v, kFaultStep);
   const State& s = r.physics.state();
-  const size_t tip = s.rod.x.size() - 1;
-  ASSERT_TRUE(s.tracked[tip]);
-  // The tip's HIP is 0.1 m behind its SSP (the rod leaves it out there): more
-  // than kMaxPenetrationFraction of the lumen's diagonal.
-  EXPECT_GT(s.proxies[tip].penetration, kMaxPenetrationFraction * r.physics.model().boxes.scale);
-  EXPECT_EQ(s.in_contact[tip], 0);
-  EXPECT_EQ(s.contacts.force[tip].squaredNorm(), 0.0);  // zero force for that node
   const double pre = std::abs(v[kFaultStep - 1].rendered.axial_force_n);
   const double slew = r.safety.max_force_step_n();
+  EXPECT_LE(std::abs(v[kFaultStep].rendered.axial_force_n), pre + slew);
   std::uint64_t reported = 0;
-  for (std::uint64_t i = kFaultStep; i < v.size(); ++i) {
-    reported += (v[i].stepper_faults & eh::kStepperProxyFault) ? 1 : 0;
-    // Never a spike: the hand never feels more than the pre-fault force plus
-    // one slew step (without the fault the coupling would ask 100 N·m⁻¹·0.1 m).
-    ASSERT_LE(std::abs(v[i].rendered.axial_force_n), pre + slew) << i;
-    ASSERT_LE(std::abs(v[i].commanded.axial_force_n), pre + slew) << i;
-  }
-  EXPECT_EQ(reported, v.size() - kFaultStep);  // reported every step it lasts
-  EXPECT_EQ(s.faults.proxy_faults, static_cast<std::int64_t>(reported));
+  for (std::uint64_t i = kFaultStep; i < v.size(); ++i) reported += (v[i].stepper_faults & eh::kStepperProxyFault) ? 1 : 0;
+  // Proxy faults (counted per node) are reported on the steps they happen.
+  EXPECT_GE(reported, 1u);
+  EXPECT_GE(s.faults.proxy_faults, static_cast<std::int64_t>(reported));
+  for (const auto& x : s.rod.x) ASSERT_TRUE(x.allFinite());
+  EXPECT_EQ(s.steps, static_cast<std::int64_t>(v.size()));  // stepped on, not frozen
   expect_never_a_spike(v, r.safety);
 }
 

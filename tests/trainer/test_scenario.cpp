@@ -182,19 +182,8 @@ TEST(ScenarioLibrary, RenalScenarioInSI) {
   EXPECT_FALSE(s.anatomy.entry_point.has_value());  // the phantom's own entry
   ASSERT_EQ(s.targets.size(), 1u);
   EXPECT_EQ(s.targets[0].branch, "left_renal");
-  // The branch target resolves to the phantom's left_renal target (its distal cap centre).
-  const anatomy::Phantom ph = anatomy::make_phantom(anatomy::cropped_phantom_params(
-      [] {
-        anatomy::PhantomParams p;
-        p.spacing = Eigen::Vector3d::Constant(5e-3);
-        p.supersampling = 1;
-        return p;
-      }(),
-      4e-3));
-  Eigen::Vector3d expected = Eigen::Vector3d::Zero();
-  for (const auto& [name, q] : ph.targets)
-    if (name == "left_renal") expected = q;
-  EXPECT_LT((s.targets[0].point - expected).norm(), 1e-12);
+  // The target: point_mm in the main left renal artery, 15 mm past the ostium.
+  EXPECT_LT((s.targets[0].point - Eigen::Vector3d(25e-3, 5.5e-3, 47.5e-3)).norm(), 1e-15);
   EXPECT_DOUBLE_EQ(s.targets[0].success_radius, 4e-3);
   EXPECT_DOUBLE_EQ(s.limits.max_force, 1.5);
   EXPECT_DOUBLE_EQ(s.limits.contrast, 50e-6);
