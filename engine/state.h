@@ -27,8 +27,12 @@ struct StepFaults {
   std::int64_t proxy_faults = 0;        // update_proxy Fault: node's contact dropped
   std::int64_t relocalisations = 0;     // walk failed, broad phase placed the SSP
   std::int64_t bisection_unconverged = 0;
+  // rod_step rejected the step (RodCounters::nonfinite_guards rose: every substep
+  // and regularisation failed, the rod kept its configuration at rest): forces
+  // zeroed, contact set cleared (step.h).
+  std::int64_t rod_rejected = 0;
   std::int64_t total() const {
-    return nonfinite_input + nonfinite_state + proxy_faults + bisection_unconverged;
+    return nonfinite_input + nonfinite_state + proxy_faults + bisection_unconverged + rod_rejected;
   }
 };
 

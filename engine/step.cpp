@@ -83,9 +83,15 @@ void friction_stage(const Model& m, State& s) {
   }
 }
 
+// Fault: zero force to the device, and no contact set (nor friction) left for the
+// next rod step, so a contact set that made the rod fail cannot make it fail again.
+void grading_stage(const Model& m, const State& s, Output& out);
+
 void zero_forces(State& s, Output& out) {
   s.contacts.clear();
   for (size_t k = 0; k < s.in_contact.size(); ++k) drop_contact(s, k);
+  std::fill(s.friction.begin(), s.friction.end(), Vector3d::Zero());
+  std::fill(s.spin_torque.begin(), s.spin_torque.end(), 0.0);
   out.axial_force_N = 0.0;
   out.torque_Nm = 0.0;
   out.contact_count = 0;
@@ -103,6 +109,7 @@ Output step(const Model& m, State& s, const Input& in) noexcept {
   }
 
   // (a) (rod, contacts, input) => rod: implicit Euler, contact springs in the matrix.
+  const std::int64_t guards = s.rod.counters.nonfinite_guards;
   guidewire::rod_step(m.rod, s.rod, guidewire::RodInput{in.insertion_m, in.rotation_rad}, &s.contacts);
   s.input = in;
   s.time += m.params.dt;
@@ -110,6 +117,16 @@ Output step(const Model& m, State& s, const Input& in) noexcept {
   if (!rod_finite(s.rod)) {
     ++s.faults.nonfinite_state;
     zero_forces(s, out);
+    return out;
+  }
+  if (s.rod.counters.nonfinite_guards != guards) {
+    // The rod rejected the step (kept its configuration, at rest): its contact
+    // loads are not valid for this configuration. Zero force, no contact set:
+    // the next step integrates the rod free of contact and the collision stage
+    // rebuilds the contacts from where it then is.
+    ++s.faults.rod_rejected;
+    zero_forces(s, out);
+    grading_stage(m, s, out);
     return out;
   }
 
@@ -175,8 +192,16 @@ Output step(const Model& m, State& s, const Input& in) noexcept {
     zero_forces(s, out);
   }
 
-  // (e) (rod tip, centerline) => grade (seed 0 eq. 4: radial distance d from the
-  // nearest centerline point against its curvature-weighted thresholds).
+  grading_stage(m, s, out);
+  return out;
+}
+
+namespace {
+
+// (e) (rod tip, centerline) => grade (seed 0 eq. 4: radial distance d from the
+// nearest centerline point against its curvature-weighted thresholds).
+void grading_stage(const Model& m, const State& s, Output& out) {
+  const anatomy::AnatomyModel& a = *m.anatomy;
   out.tip_position = s.rod.x.back();
   const anatomy::CenterlineLookup::Nearest np = a.centerline_lookup->nearest(out.tip_position);
   out.tip_radial_distance = np.distance;
@@ -188,7 +213,8 @@ Output step(const Model& m, State& s, const Input& in) noexcept {
     const double s0 = pts[i].arclength, s1 = i + 1 < pts.size() ? pts[i + 1].arclength : s0;
     out.tip_arclength = s0 + np.t * (s1 - s0);
   }
-  return out;
 }
+
+}  // namespace
 
 }  // namespace endo

@@ -50,6 +50,13 @@
 // step allocates nothing, throws nothing, does no I/O and reads no clock; the
 // same Model, State and Input give bit-identical results. Non-finite input or
 // state: the fault is counted, the contact set cleared and zero force output.
+// A step the rod rejects (rod_step's non-finite guard: every substep and
+// regularisation failed, the rod kept its configuration at rest) is a fault
+// too (State::faults.rod_rejected): zero force, Output::fault, no contact
+// count, and the contact set, friction and in-contact flags cleared, so the
+// rejected loads are neither reported nor applied again; the next step
+// integrates the rod free of contact and rebuilds the contacts from where it
+// then is (the tip grade is still reported).
 #pragma once
 
 #include <cstdint>
