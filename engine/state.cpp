@@ -19,6 +19,14 @@ State make_state(const Model& model, const Input& initial) {
   s.friction.assign(static_cast<size_t>(n), Eigen::Vector3d::Zero());
   s.spin_torque.assign(static_cast<size_t>(model.rod.n_edges()), 0.0);
   s.input = initial;
+  s.rod_start = s.rod;  // sizes the scratch copies once
+  s.proxies_start = s.proxies;
+  s.tracked_start = s.tracked;
+  s.in_contact_start = s.in_contact;
+  s.wall_contacts_start = s.wall_contacts;
+  s.contacts_predicted.resize(n);
+  s.contacts_corrected.resize(n);
+  s.contacts_corrected.normal_load.assign(static_cast<size_t>(n), 0.0);
   return s;
 }
 

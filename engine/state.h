@@ -55,6 +55,16 @@ struct State {
   double time = 0.0;
   std::int64_t steps = 0;
   StepFaults faults;
+  // Scratch of the contact correction (step.h), preallocated, not part of the
+  // state carried between steps: the rod and the collision stage's data at the
+  // start of the step, and the contact set linearised at the predicted end.
+  guidewire::RodState rod_start;
+  std::vector<contact::Proxy> proxies_start;
+  std::vector<std::uint8_t> tracked_start, in_contact_start;
+  std::vector<contact::WallContact> wall_contacts_start;
+  guidewire::ContactSet contacts_predicted, contacts_corrected;
+  StepFaults faults_start;
+  std::int64_t corrections = 0;  // steps redone with the corrected contact set (diagnostic)
 };
 
 // A straight wire lying in the sheath (insertion 0), no contact.

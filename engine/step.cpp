@@ -1,6 +1,8 @@
 #include "engine/step.h"
 
+#include <algorithm>
 #include <cmath>
+#include <utility>
 
 namespace endo {
 
@@ -24,7 +26,7 @@ void drop_contact(State& s, size_t k) {
 
 // (proxies, wall) => wall_contacts, contacts: the wall response of node k and its
 // contact spring for the next rod step (see step.h). Returns true in contact.
-bool wall_stage(const Model& m, State& s, size_t k) {
+bool wall_stage(const Model& m, State& s, size_t k, guidewire::ContactSet& cs) {
   const contact::Proxy& p = s.proxies[k];
   if (p.kind == contact::ElementKind::Free || !(p.penetration > 0.0)) {
     drop_contact(s, k);
@@ -52,11 +54,107 @@ bool wall_stage(const Model& m, State& s, size_t k) {
   const double kc = m.coupling_stiffness;
   const double keff = (kt > 0.0 && std::isfinite(kt)) ? kc * kt / (kc + kt) : kc;  // springs in series
   const Vector3d n = p.normal;  // into the wall
-  s.contacts.force[k] = f;
-  s.contacts.stiffness[k] = keff * n * n.transpose();
-  s.contacts.normal[k] = -n;  // rod.h: from the wall into the lumen
+  cs.force[k] = f;
+  cs.stiffness[k] = keff * n * n.transpose();
+  cs.normal[k] = -n;  // rod.h: from the wall into the lumen
   s.in_contact[k] = 1;
   return true;
+}
+
+// (b, c) (rod.x, proxies, wall) => proxies, tracked, wall_contacts, in_contact, cs:
+// every tracked node's proxy and contact spring (step.h). Returns the contact count.
+int collide(const Model& m, State& s, int held, guidewire::ContactSet& cs) {
+  const anatomy::AnatomyModel& a = *m.anatomy;
+  cs.clear();
+  int contacts = 0;
+  const double max_penetration = kMaxPenetrationFraction * m.boxes.scale;
+  for (size_t k = 0; k < s.proxies.size(); ++k) {
+    if (static_cast<int>(k) < held) {  // in the sheath: prescribed, not tracked
+      s.tracked[k] = 0;
+      drop_contact(s, k);
+      continue;
+    }
+    const Vector3d& hip = s.rod.x[k];
+    contact::Proxy& p = s.proxies[k];
+    if (!s.tracked[k]) {  // first contact with the anatomy: place from scratch (broad phase)
+      if (!contact::place_proxy(a.topology, a.lumen.vertices, m.boxes, p, hip)) {
+        ++s.faults.proxy_faults;
+        drop_contact(s, k);
+        continue;
+      }
+      s.tracked[k] = 1;
+    } else {
+      const contact::ProxyStatus st =
+          contact::update_proxy(a.topology, a.lumen.vertices, m.boxes, p, hip, m.params.proxy);
+      if (st == contact::ProxyStatus::Fault) {
+        ++s.faults.proxy_faults;
+        drop_contact(s, k);
+        continue;
+      }
+      if (st == contact::ProxyStatus::Relocalised) ++s.faults.relocalisations;
+    }
+    if (p.kind != contact::ElementKind::Free && p.penetration > max_penetration) {
+      ++s.faults.proxy_faults;  // HIP far outside the anatomy (step.h)
+      drop_contact(s, k);
+      continue;
+    }
+    contacts += wall_stage(m, s, k, cs) ? 1 : 0;
+  }
+
+  return contacts;
+}
+
+void save_collision_state(State& s) {
+  std::copy(s.proxies.begin(), s.proxies.end(), s.proxies_start.begin());
+  std::copy(s.tracked.begin(), s.tracked.end(), s.tracked_start.begin());
+  std::copy(s.in_contact.begin(), s.in_contact.end(), s.in_contact_start.begin());
+  std::copy(s.wall_contacts.begin(), s.wall_contacts.end(), s.wall_contacts_start.begin());
+  s.faults_start = s.faults;
+}
+
+void restore_collision_state(State& s) {
+  std::copy(s.proxies_start.begin(), s.proxies_start.end(), s.proxies.begin());
+  std::copy(s.tracked_start.begin(), s.tracked_start.end(), s.tracked.begin());
+  std::copy(s.in_contact_start.begin(), s.in_contact_start.end(), s.in_contact.begin());
+  std::copy(s.wall_contacts_start.begin(), s.wall_contacts_start.end(), s.wall_contacts.begin());
+  s.faults = s.faults_start;
+}
+
+// Residual of the loaded contact model at the step's end x̃: the contact force
+// there, f̃ (contacts_predicted), against what the loaded linearisation about the
+// start x₀ predicted, f₀ − K₀ (x̃ − x₀) (zero for a node not loaded). Only nodes in
+// contact at x̃ count (a node that left the wall leaves its loaded spring as it was).
+bool needs_correction(const Model& m, const State& s) {
+  const double tol = kContactCorrectionTolerance * m.coupling_stiffness;
+  for (size_t k = 0; k < s.in_contact.size(); ++k) {
+    if (!s.in_contact[k]) continue;
+    const Vector3d pred = s.contacts.force[k] - s.contacts.stiffness[k] * (s.rod.x[k] - s.rod_start.x[k]);
+    if ((s.contacts_predicted.force[k] - pred).squaredNorm() > tol * tol) return true;
+  }
+  return false;
+}
+
+// The contact set linearised at x̃ and carried back to the start x₀ of the step,
+// where rod_step evaluates it: f(x) ≈ f̃ − K̃ (x − x̃) = [f̃ + K̃ (x̃ − x₀)] − K̃ (x − x₀);
+// its friction load the normal force at x̃, |f̃·n|. Nodes not in contact at x̃ keep
+// the loaded entry.
+void build_corrected_contacts(State& s) {
+  guidewire::ContactSet& c = s.contacts_corrected;
+  for (size_t k = 0; k < s.in_contact.size(); ++k) {
+    if (s.in_contact[k]) {
+      const Vector3d& f = s.contacts_predicted.force[k];
+      const Eigen::Matrix3d& K = s.contacts_predicted.stiffness[k];
+      c.force[k] = f + K * (s.rod.x[k] - s.rod_start.x[k]);
+      c.stiffness[k] = K;
+      c.normal[k] = s.contacts_predicted.normal[k];
+      c.normal_load[k] = std::abs(f.dot(c.normal[k]));
+    } else {
+      c.force[k] = s.contacts.force[k];
+      c.stiffness[k] = s.contacts.stiffness[k];
+      c.normal[k] = s.contacts.normal[k];
+      c.normal_load[k] = std::abs(c.force[k].dot(c.normal[k]));
+    }
+  }
 }
 
 // (contacts, rod.v) => friction, spin_torque: rod.h's regularised Coulomb law, the
@@ -110,6 +208,7 @@ Output step(const Model& m, State& s, const Input& in) noexcept {
 
   // (a) (rod, contacts, input) => rod: implicit Euler, contact springs in the matrix.
   const std::int64_t guards = s.rod.counters.nonfinite_guards;
+  s.rod_start = s.rod;  // no allocation: same sizes
   guidewire::rod_step(m.rod, s.rod, guidewire::RodInput{in.insertion_m, in.rotation_rad}, &s.contacts);
   s.input = in;
   s.time += m.params.dt;
@@ -130,44 +229,36 @@ Output step(const Model& m, State& s, const Input& in) noexcept {
     return out;
   }
 
-  // (b, c) (rod.x, proxies, wall) => proxies, wall_contacts, contacts.
-  const anatomy::AnatomyModel& a = *m.anatomy;
+  // (b, c) (rod.x, proxies, wall) => proxies, wall_contacts, contacts_predicted:
+  // the contacts where the step put the rod.
   const int held = guidewire::sheath_held_nodes(m.rod, guidewire::clamp_insertion(m.rod, in.insertion_m));
-  s.contacts.clear();
-  int contacts = 0;
-  const double max_penetration = kMaxPenetrationFraction * m.boxes.scale;
-  for (size_t k = 0; k < s.proxies.size(); ++k) {
-    if (static_cast<int>(k) < held) {  // in the sheath: prescribed, not tracked
-      s.tracked[k] = 0;
-      drop_contact(s, k);
-      continue;
+  save_collision_state(s);
+  int contacts = collide(m, s, held, s.contacts_predicted);
+
+  // Contact correction (step.h): where the contact set the rod step loaded
+  // mispredicts the contacts at the step's end by more than the tolerance, the
+  // step is redone from its start with the contacts linearised at that end.
+  if (needs_correction(m, s)) {
+    ++s.corrections;
+    build_corrected_contacts(s);
+    restore_collision_state(s);
+    s.rod = s.rod_start;
+    const std::int64_t guards2 = s.rod.counters.nonfinite_guards;
+    guidewire::rod_step(m.rod, s.rod, guidewire::RodInput{in.insertion_m, in.rotation_rad}, &s.contacts_corrected);
+    if (!rod_finite(s.rod)) {
+      ++s.faults.nonfinite_state;
+      zero_forces(s, out);
+      return out;
     }
-    const Vector3d& hip = s.rod.x[k];
-    contact::Proxy& p = s.proxies[k];
-    if (!s.tracked[k]) {  // first contact with the anatomy: place from scratch (broad phase)
-      if (!contact::place_proxy(a.topology, a.lumen.vertices, m.boxes, p, hip)) {
-        ++s.faults.proxy_faults;
-        drop_contact(s, k);
-        continue;
-      }
-      s.tracked[k] = 1;
-    } else {
-      const contact::ProxyStatus st =
-          contact::update_proxy(a.topology, a.lumen.vertices, m.boxes, p, hip, m.params.proxy);
-      if (st == contact::ProxyStatus::Fault) {
-        ++s.faults.proxy_faults;
-        drop_contact(s, k);
-        continue;
-      }
-      if (st == contact::ProxyStatus::Relocalised) ++s.faults.relocalisations;
+    if (s.rod.counters.nonfinite_guards != guards2) {
+      ++s.faults.rod_rejected;
+      zero_forces(s, out);
+      grading_stage(m, s, out);
+      return out;
     }
-    if (p.kind != contact::ElementKind::Free && p.penetration > max_penetration) {
-      ++s.faults.proxy_faults;  // HIP far outside the anatomy (step.h)
-      drop_contact(s, k);
-      continue;
-    }
-    contacts += wall_stage(m, s, k) ? 1 : 0;
+    contacts = collide(m, s, held, s.contacts_predicted);
   }
+  std::swap(s.contacts, s.contacts_predicted);  // the next step's loaded set (no allocation)
 
   // (d) (contacts, rod.v) => friction, feedback.
   friction_stage(m, s);

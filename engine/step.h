@@ -3,6 +3,7 @@
 //
 //   (a) rod        (rod, contacts, input)          => rod         implicit Euler with the
 //                  contact springs of the previous step in the system matrix
+//                  (redone once with the contacts at its end, see "Contact correction")
 //   (b) collision  (rod.x, proxies)                => proxies     HIP = node position;
 //                  topology walk, broad phase only for first contact / release /
 //                  relocalisation (proxy.h, seed 1 III.A)
@@ -22,6 +23,30 @@
 //   stiffness block K = −∂f/∂x ≈ k_eff n nᵀ (the SSP slides with the HIP
 //   tangentially, so only the normal direction is stiff),
 //   wall normal −n (into the lumen) for the rod's regularised Coulomb friction.
+// Contact correction (one active-set update of the implicit step). The loaded
+// set is the contacts found at the start x₀ of the step; a node that is free at
+// x₀ carries no spring, so the rod step lets it run into the wall for the whole
+// step, and the next step's implicit spring puts it back on the surface with the
+// outward speed p/h it came in with (implicit Euler on a stiff spring of a node
+// already compressed by p: v⁺ = (m v + h k p)/(m + h² k) → p/h for k h² ≫ m):
+// the lagged contact is an elastic bounce (restitution ≈ 1), where implicit
+// Euler with the contact in the system stops the node at the wall. On the renal
+// scenario that bounce fed a chatter that grew into the freeze of issues 3/4.
+// So after the rod step the contacts are found at its end x̃; where the loaded
+// model f₀ − K₀(x̃ − x₀) misses the force found there, f̃, by more than
+// kContactCorrectionTolerance · k_c on some node in contact (10 µm of
+// penetration at the coupling stiffness), the step is redone once from its start
+// with those contacts linearised at x̃ and carried back to x₀,
+//   f(x) ≈ f̃ − K̃ (x − x̃) = [f̃ + K̃ (x̃ − x₀)] − K̃ (x − x₀),
+// friction loaded with the normal force at x̃ (ContactSet::normal_load); nodes
+// free at x̃ keep their loaded entry. That is the second Newton iterate of the
+// implicit Euler step in the contact terms (the contact force evaluated at the
+// step's end, Baraff & Witkin 1998 §4–5; contact linearised about the predicted
+// state as in Otaduy et al. 2009, "Implicit contact handling for deformable
+// objects", Comput Graph Forum 28(2)). The proxies, contacts and fault counts of
+// the look at x̃ are discarded (restored) and the contacts found at the end of
+// the redone step are the next step's loaded set. State::corrections counts
+// the redone steps.
 // Nodes still inside the introducer sheath are prescribed by the sheath and
 // are not tracked (their proxies start when they pass the entry point).
 // The rod nodes are the wire's centreline: contact is with the lumen surface
@@ -68,6 +93,7 @@
 namespace endo {
 
 inline constexpr double kMaxPenetrationFraction = 0.1;   // of SpaceBoxes::scale (see above)
+inline constexpr double kContactCorrectionTolerance = 1e-5;  // m, × k_c: force residual of the contact correction
 
 struct Output {
   double axial_force_N = 0.0;

@@ -109,6 +109,7 @@ void ContactSet::clear() {
   std::fill(force.begin(), force.end(), Vec3::Zero());
   std::fill(stiffness.begin(), stiffness.end(), Mat3::Zero());
   std::fill(normal.begin(), normal.end(), Vec3::Zero());
+  std::fill(normal_load.begin(), normal_load.end(), 0.0);
 }
 
 RodState::RodState() = default;
@@ -832,7 +833,7 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
         // force keeps pointing against the old velocity when the velocity reverses within
         // a step (measured: +2e-5 relative energy per step in the 90° bend test), it
         // never does positive work: f_t·v⁺ = −c |P v⁺|² ≤ 0.
-        const double fn = std::abs(f.dot(nrm));
+        const double fn = contacts->normal_load.size() == N ? contacts->normal_load[k] : std::abs(f.dot(nrm));
         const Mat3 P = Mat3::Identity() - nrm * nrm.transpose();
         const Vec3 vt = P * s.v[k];
         const double vs = m.friction_velocity;

@@ -112,6 +112,11 @@ struct ContactSet {
   std::vector<Vec3> force;
   std::vector<Mat3> stiffness;
   std::vector<Vec3> normal;
+  // Optional (empty: |f_i·n_i|): the normal load μ multiplies in the friction law,
+  // for a contact set whose force f_i is a linearisation carried back to the start
+  // of the step rather than the load itself (step.h, contact correction). Not
+  // sized by resize(); clear() zeroes it.
+  std::vector<double> normal_load;
   explicit ContactSet(int n_nodes = 0) { resize(n_nodes); }
   void resize(int n_nodes);
   void clear();  // zero every entry (no allocation)

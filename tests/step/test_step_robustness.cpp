@@ -4,10 +4,15 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <limits>
 
 #include "tests/step/step_fixtures.h"
+#include "trainer/autopilot.h"
+#include "trainer/offline.h"
 #include "trainer/sampling.h"
+#include "trainer/scenario.h"
+#include "trainer/scenario_model.h"
 
 namespace endo {
 namespace {
@@ -81,6 +86,66 @@ TEST(StepRobustness, ARejectedRodStepIsAFaultWithZeroForceAndTheNextStepMovesOn)
   EXPECT_EQ(s.faults.total(), 1);
   EXPECT_GT(o.contact_count, 0);
   EXPECT_GT(o.tip_arclength, tip_arclength + 1e-3);  // 200 ms at 25 mm/s: the tip advances again
+}
+
+// The renal scenario on the step tests' small phantom (as tests/trainer/test_autopilot.cpp).
+const trainer::ScenarioModel& small_renal_scenario() {
+  static const trainer::ScenarioModel sm = [] {
+    trainer::Scenario sc = trainer::load_scenario(std::string(ENDO_SOURCE_DIR) + "/scenarios/renal_artery_cannulation.yaml");
+    sc.anatomy = step_testing::small_renal();
+    sc.bake.decimate_to_facets = 3000;
+    trainer::ScenarioModelOptions mo;
+    mo.cache_dir = "";
+    return trainer::build_scenario_model(sc, mo);
+  }();
+  return sm;
+}
+
+// The freeze of docs/skill_separation.md ("Two physics defects"): the autopilot's
+// run on the renal scenario (it gives up in the left renal artery, ~24.9 s), then
+// the wire pulled back out at 30 mm/s while turned at 1 rad/s. Before the contact
+// correction (step.h) the tip chattered (jumps of 3–17 mm per step, 20–60
+// contacts), the rod exploded out of the anatomy at t = 25.986 s (tip jump 57 mm,
+// 102 contacts, 228 N) and from t = 25.989 s every step was rejected by the rod's
+// guard with a frozen, non-zero output. Known answers: no rejected step, no
+// fault, no explosion (tip jump per step < 6 mm, < 40 contacts, wall load
+// < 6 N). Not yet met: one release snap remains where the angled tip leaves
+// the renal ostium (k ≈ 971–973: tip jumps 1.5, 3.9, 4.6 mm, 23 contacts,
+// 4.3 N), so the tighter bounds (1 mm per step, the scenario's 1.5 N) are not
+// asserted.
+TEST(StepRobustness, PullingTheWireOutOfTheRenalWhileTurningItNeitherSnapsNorFreezes) {
+  const trainer::ScenarioModel& sm = small_renal_scenario();
+  const Model& m = *sm.model;
+  trainer::Autopilot pilot(m, sm.scenario);
+  State st = make_state(m);
+  trainer::OfflineOptions o;
+  o.max_time_s = 60.0;
+  trainer::run_offline(m, st, pilot, o);
+  ASSERT_TRUE(pilot.finished());
+  ASSERT_FALSE(pilot.reached());
+  ASSERT_GT(st.input.insertion_m, 0.15);  // the tip is in the left renal artery
+  const std::int64_t guards = st.rod.counters.nonfinite_guards, faults = st.faults.total();
+  Input in = st.input;
+  Eigen::Vector3d tip = st.rod.x.back();
+  double max_jump = 0.0, max_force = 0.0;
+  int max_contacts = 0;
+  for (int k = 0; k < 1500; ++k) {
+    in.insertion_m -= 0.03 * m.params.dt;
+    in.rotation_rad += 1.0 * m.params.dt;
+    const Output out = step(m, st, in);
+    ASSERT_FALSE(out.fault) << k;
+    max_jump = std::max(max_jump, (st.rod.x.back() - tip).norm());
+    max_force = std::max(max_force, trainer::total_contact_force(st));
+    max_contacts = std::max(max_contacts, out.contact_count);
+    tip = st.rod.x.back();
+  }
+  std::printf("pull-back: max tip jump %.3f mm, max contact force %.3f N, max contacts %d, corrections %ld\n",
+              max_jump * 1e3, max_force, max_contacts, static_cast<long>(st.corrections));
+  EXPECT_EQ(st.rod.counters.nonfinite_guards, guards);
+  EXPECT_EQ(st.faults.total(), faults);
+  EXPECT_LT(max_jump, 6e-3);
+  EXPECT_LT(max_contacts, 40);
+  EXPECT_LT(max_force, 6.0);
 }
 
 }  // namespace
