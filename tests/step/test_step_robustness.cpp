@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <limits>
 
+#include "tests/allocation_counter.h"
 #include "tests/step/step_fixtures.h"
 #include "trainer/autopilot.h"
 #include "trainer/offline.h"
@@ -108,7 +109,7 @@ const trainer::ScenarioModel& small_renal_scenario() {
 // contacts), the rod exploded out of the anatomy at t = 25.986 s (tip jump 57 mm,
 // 102 contacts, 228 N) and from t = 25.989 s every step was rejected by the rod's
 // guard with a frozen, non-zero output. Known answers: no rejected step, no
-// fault, no explosion (tip jump per step < 6 mm, < 40 contacts, wall load
+// fault, no allocation (corrected steps included), no explosion (tip jump per step < 6 mm, < 40 contacts, wall load
 // < 6 N). Not yet met: one release snap remains where the angled tip leaves
 // the renal ostium (k ≈ 971–973: tip jumps 1.5, 3.9, 4.6 mm, 23 contacts,
 // 4.3 N), so the tighter bounds (1 mm per step, the scenario's 1.5 N) are not
@@ -129,10 +130,14 @@ TEST(StepRobustness, PullingTheWireOutOfTheRenalWhileTurningItNeitherSnapsNorFre
   Eigen::Vector3d tip = st.rod.x.back();
   double max_jump = 0.0, max_force = 0.0;
   int max_contacts = 0;
+  long allocations = 0;
+  const std::int64_t corrections = st.corrections;
   for (int k = 0; k < 1500; ++k) {
     in.insertion_m -= 0.03 * m.params.dt;
     in.rotation_rad += 1.0 * m.params.dt;
+    const long before = test_support::heap_allocations();
     const Output out = step(m, st, in);
+    allocations += test_support::heap_allocations() - before;
     ASSERT_FALSE(out.fault) << k;
     max_jump = std::max(max_jump, (st.rod.x.back() - tip).norm());
     max_force = std::max(max_force, trainer::total_contact_force(st));
@@ -141,6 +146,8 @@ TEST(StepRobustness, PullingTheWireOutOfTheRenalWhileTurningItNeitherSnapsNorFre
   }
   std::printf("pull-back: max tip jump %.3f mm, max contact force %.3f N, max contacts %d, corrections %ld\n",
               max_jump * 1e3, max_force, max_contacts, static_cast<long>(st.corrections));
+  EXPECT_GT(st.corrections, corrections);  // the corrected steps are part of what is checked
+  EXPECT_EQ(allocations, 0);
   EXPECT_EQ(st.rod.counters.nonfinite_guards, guards);
   EXPECT_EQ(st.faults.total(), faults);
   EXPECT_LT(max_jump, 6e-3);
