@@ -103,7 +103,8 @@ const trainer::ScenarioModel& small_renal_scenario() {
 }
 
 // The freeze of docs/skill_separation.md ("Two physics defects"): the autopilot's
-// run on the renal scenario (it gives up in the left renal artery, ~24.9 s), then
+// run on the renal scenario (it then gave up in the left renal artery at ~24.9 s;
+// now it stops at the scenario's target, 15 mm past the ostium), then
 // the wire pulled back out at 30 mm/s while turned at 1 rad/s. Before the contact
 // correction (step.h) the tip chattered (jumps of 3–17 mm per step, 20–60
 // contacts), the rod exploded out of the anatomy at t = 25.986 s (tip jump 57 mm,
@@ -113,7 +114,8 @@ const trainer::ScenarioModel& small_renal_scenario() {
 // < 6 N). Not yet met: one release snap remains where the angled tip leaves
 // the renal ostium (k ≈ 971–973: tip jumps 1.5, 3.9, 4.6 mm, 23 contacts,
 // 4.3 N), so the tighter bounds (1 mm per step, the scenario's 1.5 N) are not
-// asserted.
+// asserted. (From the target, where the autopilot now stops, the pull-back
+// measured 0.82 mm, 0.37 N, 9 contacts on 2026-12-12.)
 TEST(StepRobustness, PullingTheWireOutOfTheRenalWhileTurningItNeitherSnapsNorFreezes) {
   const trainer::ScenarioModel& sm = small_renal_scenario();
   const Model& m = *sm.model;
@@ -123,8 +125,7 @@ TEST(StepRobustness, PullingTheWireOutOfTheRenalWhileTurningItNeitherSnapsNorFre
   o.max_time_s = 60.0;
   trainer::run_offline(m, st, pilot, o);
   ASSERT_TRUE(pilot.finished());
-  ASSERT_FALSE(pilot.reached());
-  ASSERT_GT(st.input.insertion_m, 0.15);  // the tip is in the left renal artery
+  ASSERT_GT(st.input.insertion_m, 0.15);  // the tip is in the left renal artery (at the target since it moved there)
   const std::int64_t guards = st.rod.counters.nonfinite_guards, faults = st.faults.total();
   Input in = st.input;
   Eigen::Vector3d tip = st.rod.x.back();
