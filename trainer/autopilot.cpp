@@ -289,8 +289,12 @@ Input Autopilot::next(const ControlContext& ctx, Aux& aux) noexcept {
       wrong_since_ = now;
     }
     if (wrong_since_ >= 0.0 && now - wrong_since_ >= p_.wrong_branch_dwell) {
-      const PathJunction& W = J ? *J : plan_.junctions.back();
-      start_retract(W.ostium_sigma - W.parent_radius - p_.retract_distance);
+      if (J != nullptr || !plan_.junctions.empty()) {
+        const PathJunction& W = J ? *J : plan_.junctions.back();
+        start_retract(W.ostium_sigma - W.parent_radius - p_.retract_distance);
+      } else {  // a target on the root branch: no junction to back out to
+        start_retract(sigma - p_.retract_distance);
+      }
     } else if (have_output && out.axial_force_N > p_.force_threshold) {
       start_retract(sigma - p_.retract_distance);
     } else if (insertion_ - stall_insertion_ >= p_.stall_window) {

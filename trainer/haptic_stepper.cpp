@@ -11,15 +11,20 @@ haptics::DeviceForce HapticStepper::to_force(const Output& out) noexcept {
   return f;
 }
 
+std::uint32_t HapticStepper::fault_flags(const StepFaults& before, const StepFaults& after, const Output& out) noexcept {
+  std::uint32_t f = 0;
+  if (out.fault) f |= haptics::kStepperZeroed;
+  if (after.proxy_faults != before.proxy_faults) f |= haptics::kStepperProxyFault;
+  if (after.bisection_unconverged != before.bisection_unconverged) f |= haptics::kStepperUnconverged;
+  return f;
+}
+
 haptics::HapticOutput HapticStepper::step(const haptics::HapticInput& input) noexcept {
   const StepFaults before = state_.faults;
   last_ = endo::step(model_, state_, to_input(input.device));
-  const StepFaults& after = state_.faults;
   haptics::HapticOutput out;
   out.force = to_force(last_);
-  if (last_.fault) out.faults |= haptics::kStepperZeroed;
-  if (after.proxy_faults != before.proxy_faults) out.faults |= haptics::kStepperProxyFault;
-  if (after.bisection_unconverged != before.bisection_unconverged) out.faults |= haptics::kStepperUnconverged;
+  out.faults = fault_flags(before, state_.faults, last_);
   return out;
 }
 

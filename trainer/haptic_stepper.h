@@ -40,6 +40,9 @@ class HapticStepper final : public haptics::Stepper {
   }
   // Step feedback → device force (signs above); stylus components zero.
   static haptics::DeviceForce to_force(const Output& out) noexcept;
+  // The StepperFault flags of one step from State::faults before and after it
+  // and its Output (see "Faults" above). Every Stepper around endo::step uses it.
+  static std::uint32_t fault_flags(const StepFaults& before, const StepFaults& after, const Output& out) noexcept;
 
   const Model& model() const noexcept { return model_; }
   const State& state() const noexcept { return state_; }

@@ -17,6 +17,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <optional>
 #include <sstream>
@@ -200,7 +201,9 @@ Eigen::Vector3d parse_point_mm(const std::string& option, const std::string& tex
 
 int parse_int(const std::string& option, const std::string& text, int lo) {
   const auto v = parse_numbers(option, text, 1)[0];
-  if (v != std::floor(v) || v < lo) throw UsageError(option + ": expected an integer ≥ " + std::to_string(lo));
+  if (v != std::floor(v) || v < lo || v > static_cast<double>(std::numeric_limits<int>::max()))
+    throw UsageError(option + ": expected an integer from " + std::to_string(lo) + " to " +
+                     std::to_string(std::numeric_limits<int>::max()));
   return static_cast<int>(v);
 }
 

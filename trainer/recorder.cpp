@@ -1,6 +1,8 @@
 // Session recording in SQLite (see recorder.h).
 #include "trainer/recorder.h"
 
+#include <charconv>
+
 #include <sqlite3.h>
 #include <unistd.h>
 
@@ -18,6 +20,16 @@
 namespace endo::trainer {
 
 namespace {
+
+// A 64-bit digest stored as hexadecimal text; a corrupt one names the file and field.
+std::uint64_t parse_hex_digest(const std::string& text, const std::string& path, const std::string& field) {
+  std::uint64_t v = 0;
+  const char* end = text.data() + text.size();
+  const auto [ptr, ec] = std::from_chars(text.data(), end, v, 16);
+  if (text.empty() || text.size() > 16 || ec != std::errc() || ptr != end)
+    throw InputError(path + ": " + field, "'" + text + "'", "1 to 16 hexadecimal digits");
+  return v;
+}
 
 constexpr int kSampleFormat = 1;  // layout of a sample record in a batch BLOB
 
@@ -370,7 +382,7 @@ std::vector<SessionInfo> SessionDatabase::sessions() {
     i.id = sqlite3_column_int64(s, 0);
     i.trainee_id = sqlite3_column_int64(s, 1);
     i.scenario_id = column_text(s, 2);
-    i.scenario_digest = std::stoull(column_text(s, 3), nullptr, 16);
+    i.scenario_digest = parse_hex_digest(column_text(s, 3), path_, "scenario_digest of session " + std::to_string(i.id));
     i.seed = static_cast<std::uint64_t>(sqlite3_column_int64(s, 4));
     i.input_source = column_text(s, 5);
     i.sample_period = sqlite3_column_double(s, 6);
@@ -385,7 +397,7 @@ std::vector<SessionInfo> SessionDatabase::sessions() {
     const std::string digest = column_text(s, 15);
     if (!digest.empty()) {
       i.has_final_digest = true;
-      i.final_digest = std::stoull(digest, nullptr, 16);
+      i.final_digest = parse_hex_digest(digest, path_, "final_digest of session " + std::to_string(i.id));
     }
     i.message = column_text(s, 16);
     out.push_back(std::move(i));

@@ -155,7 +155,9 @@ class DeviceStepper final : public haptics::Stepper {
     if (abort_.load(std::memory_order_acquire)) return finish(StopReason::RecorderError);
     const Input input{in.device.insertion_m, in.device.rotation_rad};
     const Aux aux = aux_from_buttons(in.device.buttons, buttons_);
+    const StepFaults before = state_.faults;
     last_ = endo::step(model_, state_, input);
+    const std::uint32_t faults = HapticStepper::fault_flags(before, state_.faults, last_);
     StepRecord r;
     r.step = static_cast<std::uint64_t>(n_);
     r.sample = make_sample(model_, state_, last_, input, aux, last_.axial_force_N, sc_);
@@ -171,6 +173,7 @@ class DeviceStepper final : public haptics::Stepper {
       held_ = 0;
     }
     out.force = HapticStepper::to_force(last_);  // the device's sign convention (haptic_stepper.h)
+    out.faults = faults;  // a zeroed step makes force safety zero the device at once
     return out;
   }
 
@@ -531,6 +534,11 @@ SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) 
     abort.store(true, std::memory_order_release);
     if (fast_thread.joinable()) fast_thread.join();
     if (loop) loop->stop();
+    if (config.device) {  // the hand gets zero force on every way out, never the last command
+      config.device->write(haptics::DeviceForce{});
+      config.device->enable_forces(false);
+      config.device->close();
+    }
     throw;
   }
   if (fast_thread.joinable()) fast_thread.join();
