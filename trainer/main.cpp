@@ -751,10 +751,18 @@ int run_command(const std::vector<std::string>& args) {
   return r.score.passed ? kOk : kNotPassed;
 }
 
-int replay_command(const std::vector<std::string>& args) {
-  using namespace endo::trainer;
-  std::string db_path, scenario_override, cache_dir = "out/cache";
+// The arguments `replay`, `score` and `report` share: DATABASE [--session ID]
+// [--scenario FILE], and for the commands that rebuild the Model (`cache`) or
+// write files (`out`) --cache/--no-cache and --out. nullopt: --help was printed.
+struct RecordedSessionArgs {
+  std::string db_path, scenario_override, cache_dir = "out/cache", out_dir = "out/report";
   std::int64_t id = 0;
+};
+
+std::optional<RecordedSessionArgs> parse_recorded_session_args(const std::vector<std::string>& args,
+                                                               const std::string& command, const char* help,
+                                                               bool cache, bool out) {
+  RecordedSessionArgs r;
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     auto value = [&]() -> const std::string& {
@@ -762,26 +770,39 @@ int replay_command(const std::vector<std::string>& args) {
       return args[++i];
     };
     if (a == "--help" || a == "-h") {
-      std::fputs(kReplayHelp, stdout);
-      return kOk;
+      std::fputs(help, stdout);
+      return std::nullopt;
     } else if (a == "--session") {
-      id = parse_session_id(a, value());
+      r.id = parse_session_id(a, value());
     } else if (a == "--scenario") {
-      scenario_override = value();
-    } else if (a == "--cache") {
-      cache_dir = value();
-    } else if (a == "--no-cache") {
-      cache_dir.clear();
+      r.scenario_override = value();
+    } else if (out && a == "--out") {
+      r.out_dir = value();
+    } else if (cache && a == "--cache") {
+      r.cache_dir = value();
+    } else if (cache && a == "--no-cache") {
+      r.cache_dir.clear();
     } else if (!a.empty() && a[0] == '-') {
-      throw UsageError("unknown option '" + a + "' (see endotrainer replay --help)");
-    } else if (db_path.empty()) {
-      db_path = a;
+      throw UsageError("unknown option '" + a + "' (see endotrainer " + command + " --help)");
+    } else if (r.db_path.empty()) {
+      r.db_path = a;
     } else {
-      throw UsageError("replay: more than one database");
+      throw UsageError(command + ": more than one database");
     }
   }
-  if (db_path.empty()) throw UsageError("replay: no database (see endotrainer replay --help)");
-  if (!std::filesystem::exists(db_path)) throw InputError(db_path, "no such file", "a session database");
+  if (r.db_path.empty()) throw UsageError(command + ": no database (see endotrainer " + command + " --help)");
+  if (!std::filesystem::exists(r.db_path)) throw InputError(r.db_path, "no such file", "a session database");
+  return r;
+}
+
+int replay_command(const std::vector<std::string>& args) {
+  using namespace endo::trainer;
+  const auto parsed = parse_recorded_session_args(args, "replay", kReplayHelp, true, false);
+  if (!parsed) return kOk;
+  const std::string& db_path = parsed->db_path;
+  const std::string& scenario_override = parsed->scenario_override;
+  const std::string& cache_dir = parsed->cache_dir;
+  const std::int64_t id = parsed->id;
   SessionDatabase db(db_path);
   const SessionInfo info = pick_session(db, id);
   const Scenario scenario = scenario_of(info, scenario_override);
@@ -837,31 +858,11 @@ int replay_command(const std::vector<std::string>& args) {
 
 int score_command(const std::vector<std::string>& args) {
   using namespace endo::trainer;
-  std::string db_path, scenario_override;
-  std::int64_t id = 0;
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    auto value = [&]() -> const std::string& {
-      if (i + 1 >= args.size()) throw UsageError(a + ": missing value");
-      return args[++i];
-    };
-    if (a == "--help" || a == "-h") {
-      std::fputs(kScoreHelp, stdout);
-      return kOk;
-    } else if (a == "--session") {
-      id = parse_session_id(a, value());
-    } else if (a == "--scenario") {
-      scenario_override = value();
-    } else if (!a.empty() && a[0] == '-') {
-      throw UsageError("unknown option '" + a + "' (see endotrainer score --help)");
-    } else if (db_path.empty()) {
-      db_path = a;
-    } else {
-      throw UsageError("score: more than one database");
-    }
-  }
-  if (db_path.empty()) throw UsageError("score: no database (see endotrainer score --help)");
-  if (!std::filesystem::exists(db_path)) throw InputError(db_path, "no such file", "a session database");
+  const auto parsed = parse_recorded_session_args(args, "score", kScoreHelp, false, false);
+  if (!parsed) return kOk;
+  const std::string& db_path = parsed->db_path;
+  const std::string& scenario_override = parsed->scenario_override;
+  const std::int64_t id = parsed->id;
   SessionDatabase db(db_path);
   const SessionInfo info = pick_session(db, id);
   const Scenario scenario = scenario_of(info, scenario_override);
@@ -882,37 +883,13 @@ int score_command(const std::vector<std::string>& args) {
 
 int report_command(const std::vector<std::string>& args) {
   using namespace endo::trainer;
-  std::string db_path, scenario_override, cache_dir = "out/cache", out_dir = "out/report";
-  std::int64_t id = 0;
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    auto value = [&]() -> const std::string& {
-      if (i + 1 >= args.size()) throw UsageError(a + ": missing value");
-      return args[++i];
-    };
-    if (a == "--help" || a == "-h") {
-      std::fputs(kReportHelp, stdout);
-      return kOk;
-    } else if (a == "--session") {
-      id = parse_session_id(a, value());
-    } else if (a == "--scenario") {
-      scenario_override = value();
-    } else if (a == "--out") {
-      out_dir = value();
-    } else if (a == "--cache") {
-      cache_dir = value();
-    } else if (a == "--no-cache") {
-      cache_dir.clear();
-    } else if (!a.empty() && a[0] == '-') {
-      throw UsageError("unknown option '" + a + "' (see endotrainer report --help)");
-    } else if (db_path.empty()) {
-      db_path = a;
-    } else {
-      throw UsageError("report: more than one database");
-    }
-  }
-  if (db_path.empty()) throw UsageError("report: no database (see endotrainer report --help)");
-  if (!std::filesystem::exists(db_path)) throw InputError(db_path, "no such file", "a session database");
+  const auto parsed = parse_recorded_session_args(args, "report", kReportHelp, true, true);
+  if (!parsed) return kOk;
+  const std::string& db_path = parsed->db_path;
+  const std::string& scenario_override = parsed->scenario_override;
+  const std::string& cache_dir = parsed->cache_dir;
+  const std::string& out_dir = parsed->out_dir;
+  const std::int64_t id = parsed->id;
   SessionDatabase db(db_path);
   const SessionInfo info = pick_session(db, id);
   const Scenario scenario = scenario_of(info, scenario_override);
