@@ -10,6 +10,7 @@
 #include "engine/contact/broad_phase.h"
 #include "engine/error.h"
 #include "engine/contact/proxy.h"
+#include "tests/step/haptic_fixtures.h"
 #include "tests/step/step_fixtures.h"
 
 namespace endo {
@@ -150,19 +151,7 @@ TEST(Step, InsertionAdvancesKeepsEverySspInTheLumenAndIsForceFreeUntilContact) {
 // cap, further insertion compresses the wire against it: the axial feedback grows
 // with insertion.
 TEST(Step, WirePushedIntoClosedCapDevelopsGrowingAxialForce) {
-  const anatomy::AnatomyModel& src = *renal_anatomy();
-  auto a = std::make_shared<anatomy::AnatomyModel>();
-  a->lumen = src.lumen;
-  a->topology = src.topology;
-  a->wall = src.wall;
-  a->centerline = src.centerline;
-  a->centerline_lookup = std::make_unique<anatomy::CenterlineLookup>(a->centerline);
-  a->grading = src.grading;
-  a->entry_direction = -src.entry_direction.normalized();
-  a->entry_point = src.entry_point - 0.012 * a->entry_direction;
-  ModelParams mp;
-  mp.rod_nodes = 151;
-  const Model m = make_model(a, step_testing::test_wire(), mp);
+  const Model& m = haptic_testing::capped_iliac_model();
   State s = make_state(m);
   // Mean axial force over successive 0.5 mm windows of insertion past the first
   // contact (the buckling wire's tip slides over the cap, so single samples jitter).
