@@ -50,6 +50,21 @@ struct HapticEnd {
   int signal = 0;
 };
 
+// The stops every haptic-side driver checks before a step besides its own:
+// SIGINT/SIGTERM (the signal is recorded in `end`) and a recorder failure.
+std::optional<StopReason> external_stop(const std::atomic<int>* stop_signal, const std::atomic<bool>& abort,
+                                        HapticEnd& end) noexcept {
+  if (stop_signal) {
+    const int s = stop_signal->load(std::memory_order_relaxed);
+    if (s != 0) {
+      end.signal = s;
+      return StopReason::Interrupted;
+    }
+  }
+  if (abort.load(std::memory_order_acquire)) return StopReason::RecorderError;
+  return std::nullopt;
+}
+
 // The per-step sequence of a controller session: run_offline's, plus the ring
 // and the publisher. tick() returns false once the session must end (nothing
 // stepped then).
@@ -65,14 +80,7 @@ class ControllerCore {
   bool tick() noexcept {
     if (n_ >= max_steps_) return finish(StopReason::TimeLimit);
     if (controller_.finished()) return finish(StopReason::ControllerFinished);
-    if (stop_signal_) {
-      const int s = stop_signal_->load(std::memory_order_relaxed);
-      if (s != 0) {
-        end_.signal = s;
-        return finish(StopReason::Interrupted);
-      }
-    }
-    if (abort_.load(std::memory_order_acquire)) return finish(StopReason::RecorderError);
+    if (const auto why = external_stop(stop_signal_, abort_, end_)) return finish(*why);
     Aux aux;
     const ControlContext ctx{model_, state_, last_, static_cast<std::uint64_t>(n_), static_cast<double>(n_) * model_.params.dt};
     const Input in = controller_.next(ctx, aux);
@@ -145,14 +153,7 @@ class DeviceStepper final : public haptics::Stepper {
     haptics::HapticOutput out;  // zero force once the session has ended
     if (end_.done.load(std::memory_order_relaxed)) return out;
     if (n_ >= max_steps_) return finish(StopReason::TimeLimit);
-    if (stop_signal_) {
-      const int s = stop_signal_->load(std::memory_order_relaxed);
-      if (s != 0) {
-        end_.signal = s;
-        return finish(StopReason::Interrupted);
-      }
-    }
-    if (abort_.load(std::memory_order_acquire)) return finish(StopReason::RecorderError);
+    if (const auto why = external_stop(stop_signal_, abort_, end_)) return finish(*why);
     const Input input{in.device.insertion_m, in.device.rotation_rad};
     const Aux aux = aux_from_buttons(in.device.buttons, buttons_);
     const StepFaults before = state_.faults;
