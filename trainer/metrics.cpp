@@ -10,11 +10,6 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-// Duration sample i stands for: [t_i, t_{i+1}), the last one sample_period.
-double interval(const std::vector<Sample>& s, std::size_t i, double sample_period) {
-  return i + 1 < s.size() ? s[i + 1].time - s[i].time : sample_period;
-}
-
 // Time stamps are sums of 1 ms steps, so a run of exactly dwell/step samples
 // may add up to a hair less than the dwell: compare with a relative 1e-9.
 double dwell_with_tolerance(const MetricParams& p) { return p.perforation_dwell * (1.0 - 1e-9); }
@@ -128,114 +123,157 @@ double percentile(std::vector<double> values, double p) {
   return values[i] + (h - static_cast<double>(i)) * (values[i + 1] - values[i]);
 }
 
-Metrics compute_metrics(const std::vector<Sample>& s, const MetricParams& p) {
-  Metrics m;
-  if (s.empty()) {
+MetricsAccumulator::MetricsAccumulator(const MetricParams& p) : params_(p), dwell_(dwell_with_tolerance(p)), block_(1) {
+  if (p.sparc_rate > 0.0 && p.sample_period > 0.0)
+    block_ = std::max<std::size_t>(1, static_cast<std::size_t>(std::llround(1.0 / (p.sample_period * p.sparc_rate))));
+}
+
+void MetricsAccumulator::add(const Sample& x) {
+  if (have_pending_) process(pending_, x.time - pending_.time);
+  else first_time_ = x.time;
+  pending_ = x;
+  have_pending_ = true;
+}
+
+// Sample x (standing for dt), with prev_ the one before it.
+void MetricsAccumulator::process(const Sample& x, double dt) {
+  const MetricParams& p = params_;
+  Metrics& m = m_;
+  m.procedure_time += dt;
+  if (x.fluoroscopy_on) m.fluoroscopy_time += dt;
+  m.contrast_volume += x.contrast_flow * dt;
+  if (have_prev_) m.path_length += distance(prev_.tip_position, x.tip_position);
+  if (in_contact(x)) {
+    if (!have_prev_ || !in_contact(prev_)) m.wall_contact_count += 1.0;
+    m.wall_contact_time += dt;
+    contact_forces_.push_back(x.contact_force);
+  }
+  m.max_contact_force = std::max(m.max_contact_force, x.contact_force);
+  if (x.grade == anatomy::Grade::Warning) m.warning_time += dt;
+  if (x.grade == anatomy::Grade::Dangerous || x.grade == anatomy::Grade::Outside) m.dangerous_time += dt;
+  if (x.contact_force > p.max_force) m.over_force_limit_time += dt;
+  // Suspected perforation: one count per episode of force above the
+  // perforation force that lasts at least the dwell (the sample that
+  // completes the dwell is included in it).
+  if (x.contact_force > p.perforation_force) {
+    perforation_run_ += dt;
+    if (!perforation_counted_ && perforation_run_ >= dwell_) {
+      m.suspected_perforations += 1.0;
+      perforation_counted_ = true;
+    }
+  } else {
+    perforation_run_ = 0.0;
+    perforation_counted_ = false;
+  }
+  if (m.target_reached == 0.0 && x.target_distance <= p.target_radius) {
+    m.target_reached = 1.0;
+    m.time_to_target = x.time - first_time_;
+  }
+  if (x.tip_speed < p.idle_speed) m.idle_time += dt;
+  if (x.contact_force > p.cathsim_force) ++cathsim_unsafe_;
+  // SPARC input: the tip speed block-averaged to sparc_rate (whole blocks only).
+  block_sum_ += x.tip_speed;
+  if (++block_fill_ == block_) {
+    speed_blocks_.push_back(block_sum_ / static_cast<double>(block_));
+    block_sum_ = 0.0;
+    block_fill_ = 0;
+  }
+  ++count_;
+  prev_ = x;
+  have_prev_ = true;
+}
+
+Metrics MetricsAccumulator::finish() {
+  if (have_pending_) {
+    process(pending_, params_.sample_period);
+    have_pending_ = false;
+  }
+  Metrics m = m_;
+  if (count_ == 0) {
     m.sparc = std::numeric_limits<double>::quiet_NaN();
     return m;
   }
-  std::vector<double> contact_forces;
-  std::size_t cathsim_unsafe = 0;
-  const double dwell = dwell_with_tolerance(p);
-  double perforation_run = 0.0;
-  bool perforation_counted = false;
-  for (std::size_t i = 0; i < s.size(); ++i) {
-    const Sample& x = s[i];
-    const double dt = interval(s, i, p.sample_period);
-    m.procedure_time += dt;
-    if (x.fluoroscopy_on) m.fluoroscopy_time += dt;
-    m.contrast_volume += x.contrast_flow * dt;
-    if (i > 0) m.path_length += distance(s[i - 1].tip_position, x.tip_position);
-    if (in_contact(x)) {
-      if (i == 0 || !in_contact(s[i - 1])) m.wall_contact_count += 1.0;
-      m.wall_contact_time += dt;
-      contact_forces.push_back(x.contact_force);
-    }
-    m.max_contact_force = std::max(m.max_contact_force, x.contact_force);
-    if (x.grade == anatomy::Grade::Warning) m.warning_time += dt;
-    if (x.grade == anatomy::Grade::Dangerous || x.grade == anatomy::Grade::Outside) m.dangerous_time += dt;
-    if (x.contact_force > p.max_force) m.over_force_limit_time += dt;
-    // Suspected perforation: one count per episode of force above the
-    // perforation force that lasts at least the dwell (the sample that
-    // completes the dwell is included in it).
-    if (x.contact_force > p.perforation_force) {
-      perforation_run += dt;
-      if (!perforation_counted && perforation_run >= dwell) {
-        m.suspected_perforations += 1.0;
-        perforation_counted = true;
-      }
-    } else {
-      perforation_run = 0.0;
-      perforation_counted = false;
-    }
-    if (m.target_reached == 0.0 && x.target_distance <= p.target_radius) {
-      m.target_reached = 1.0;
-      m.time_to_target = x.time - s.front().time;
-    }
-    if (x.tip_speed < p.idle_speed) m.idle_time += dt;
-    if (x.contact_force > p.cathsim_force) ++cathsim_unsafe;
-  }
-  if (!contact_forces.empty()) {
+  if (!contact_forces_.empty()) {
     double sum = 0.0;
-    for (double f : contact_forces) sum += f;
-    m.mean_contact_force = sum / static_cast<double>(contact_forces.size());
-    m.p95_contact_force = percentile(std::move(contact_forces), 0.95);
+    for (double f : contact_forces_) sum += f;
+    m.mean_contact_force = sum / static_cast<double>(contact_forces_.size());
+    m.p95_contact_force = percentile(std::move(contact_forces_), 0.95);
   }
   // CathSim (Jianu et al. 2024): safety = 1 − (steps with force > 2 N) / steps.
-  m.cathsim_safety = 1.0 - static_cast<double>(cathsim_unsafe) / static_cast<double>(s.size());
-
+  m.cathsim_safety = 1.0 - static_cast<double>(cathsim_unsafe_) / static_cast<double>(count_);
   // SPARC of the tip speed, block-averaged to sparc_rate.
-  std::size_t block = 1;
-  if (p.sparc_rate > 0.0 && p.sample_period > 0.0)
-    block = std::max<std::size_t>(1, static_cast<std::size_t>(std::llround(1.0 / (p.sample_period * p.sparc_rate))));
-  std::vector<double> speed;
-  speed.reserve(s.size() / block + 1);
-  for (std::size_t i = 0; i + block <= s.size(); i += block) {
-    double sum = 0.0;
-    for (std::size_t j = i; j < i + block; ++j) sum += s[j].tip_speed;
-    speed.push_back(sum / static_cast<double>(block));
-  }
-  m.sparc = sparc(speed, 1.0 / (p.sample_period * static_cast<double>(block)));
+  m.sparc = sparc(speed_blocks_, 1.0 / (params_.sample_period * static_cast<double>(block_)));
   return m;
+}
+
+Metrics compute_metrics(const std::vector<Sample>& s, const MetricParams& p) {
+  MetricsAccumulator acc(p);
+  for (const Sample& x : s) acc.add(x);
+  return acc.finish();
+}
+
+EventDetector::EventDetector(const MetricParams& p) noexcept : params_(p), dwell_(dwell_with_tolerance(p)) {}
+
+std::size_t EventDetector::push(const Sample& x, Event* out) noexcept {
+  std::size_t n = 0;
+  if (have_pending_) n = process(pending_, x.time - pending_.time, out);
+  pending_ = x;
+  have_pending_ = true;
+  return n;
+}
+
+std::size_t EventDetector::finish(Event* out) noexcept {
+  if (!have_pending_) return 0;
+  have_pending_ = false;
+  return process(pending_, params_.sample_period, out);
+}
+
+// The events of sample x (standing for dt), with prev_ the one before it.
+std::size_t EventDetector::process(const Sample& x, double dt, Event* ev) noexcept {
+  const MetricParams& p = params_;
+  const Sample* prev = have_prev_ ? &prev_ : nullptr;
+  std::size_t n = 0;
+  const bool was_contact = prev && in_contact(*prev);
+  if (in_contact(x) && !was_contact) ev[n++] = {x.time, EventKind::ContactOnset, x.contact_count, x.contact_force};
+  if (!in_contact(x) && was_contact) ev[n++] = {x.time, EventKind::ContactEnd, 0, 0.0};
+  if (prev && x.grade != prev->grade) ev[n++] = {x.time, EventKind::GradeChange, static_cast<std::int32_t>(x.grade), 0.0};
+  if (x.contact_force > p.max_force && !(prev && prev->contact_force > p.max_force))
+    ev[n++] = {x.time, EventKind::ForceLimitExceeded, 0, x.contact_force};
+  if (x.contact_force > p.perforation_force) {
+    perforation_run_ += dt;
+    if (!perforation_reported_ && perforation_run_ >= dwell_) {
+      ev[n++] = {x.time, EventKind::SuspectedPerforation, 0, x.contact_force};
+      perforation_reported_ = true;
+    }
+  } else {
+    perforation_run_ = 0.0;
+    perforation_reported_ = false;
+  }
+  if (!target_reported_ && x.target_distance <= p.target_radius) {
+    ev[n++] = {x.time, EventKind::TargetReached, 0, x.target_distance};
+    target_reported_ = true;
+  }
+  const bool was_fluoro = prev && prev->fluoroscopy_on;
+  if (x.fluoroscopy_on != was_fluoro && (prev || x.fluoroscopy_on))
+    ev[n++] = {x.time, x.fluoroscopy_on ? EventKind::FluoroscopyOn : EventKind::FluoroscopyOff, 0, 0.0};
+  const bool flow = x.contrast_flow > 0.0, was_flow = prev && prev->contrast_flow > 0.0;
+  if (flow != was_flow && (prev || flow))
+    ev[n++] = {x.time, flow ? EventKind::ContrastStart : EventKind::ContrastEnd, 0, x.contrast_flow};
+  prev_ = x;
+  have_prev_ = true;
+  return n;
 }
 
 std::vector<Event> detect_events(const std::vector<Sample>& s, const MetricParams& p) {
   std::vector<Event> ev;
-  const double dwell = dwell_with_tolerance(p);
-  double perforation_run = 0.0;
-  bool perforation_reported = false;
-  bool target_reported = false;
-  for (std::size_t i = 0; i < s.size(); ++i) {
-    const Sample& x = s[i];
-    const Sample* prev = i > 0 ? &s[i - 1] : nullptr;
-    const double dt = interval(s, i, p.sample_period);
-    const bool was_contact = prev && in_contact(*prev);
-    if (in_contact(x) && !was_contact) ev.push_back({x.time, EventKind::ContactOnset, x.contact_count, x.contact_force});
-    if (!in_contact(x) && was_contact) ev.push_back({x.time, EventKind::ContactEnd, 0, 0.0});
-    if (prev && x.grade != prev->grade) ev.push_back({x.time, EventKind::GradeChange, static_cast<std::int32_t>(x.grade), 0.0});
-    if (x.contact_force > p.max_force && !(prev && prev->contact_force > p.max_force))
-      ev.push_back({x.time, EventKind::ForceLimitExceeded, 0, x.contact_force});
-    if (x.contact_force > p.perforation_force) {
-      perforation_run += dt;
-      if (!perforation_reported && perforation_run >= dwell) {
-        ev.push_back({x.time, EventKind::SuspectedPerforation, 0, x.contact_force});
-        perforation_reported = true;
-      }
-    } else {
-      perforation_run = 0.0;
-      perforation_reported = false;
-    }
-    if (!target_reported && x.target_distance <= p.target_radius) {
-      ev.push_back({x.time, EventKind::TargetReached, 0, x.target_distance});
-      target_reported = true;
-    }
-    const bool was_fluoro = prev && prev->fluoroscopy_on;
-    if (x.fluoroscopy_on != was_fluoro && (prev || x.fluoroscopy_on))
-      ev.push_back({x.time, x.fluoroscopy_on ? EventKind::FluoroscopyOn : EventKind::FluoroscopyOff, 0, 0.0});
-    const bool flow = x.contrast_flow > 0.0, was_flow = prev && prev->contrast_flow > 0.0;
-    if (flow != was_flow && (prev || flow))
-      ev.push_back({x.time, flow ? EventKind::ContrastStart : EventKind::ContrastEnd, 0, x.contrast_flow});
+  EventDetector detector(p);
+  Event buf[kMaxEventsPerSample];
+  for (const Sample& x : s) {
+    const std::size_t n = detector.push(x, buf);
+    ev.insert(ev.end(), buf, buf + n);
   }
+  const std::size_t n = detector.finish(buf);
+  ev.insert(ev.end(), buf, buf + n);
   return ev;
 }
 

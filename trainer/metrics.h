@@ -105,6 +105,63 @@ Metrics compute_metrics(const std::vector<Sample>& samples, const MetricParams& 
 // Events derived from the stream, in time order (the same rules as the metrics).
 std::vector<Event> detect_events(const std::vector<Sample>& samples, const MetricParams& params);
 
+// The most events one sample can produce (contact onset or end, grade change,
+// force limit, suspected perforation, target reached, fluoroscopy, contrast).
+inline constexpr std::size_t kMaxEventsPerSample = 7;
+
+// detect_events as a stream, for the haptic thread (trivially copyable, no
+// allocation, noexcept). A sample's interval is [t_i, t_{i+1}), so its events
+// are known once the next sample arrives: push(s_{i+1}) writes the events of
+// s_i, finish() those of the last sample (interval sample_period). Pushing a
+// stream and finishing gives detect_events' list exactly, in the same order.
+class EventDetector {
+ public:
+  explicit EventDetector(const MetricParams& params) noexcept;
+  // Returns the number of events written to out[0..kMaxEventsPerSample).
+  std::size_t push(const Sample& sample, Event* out) noexcept;
+  std::size_t finish(Event* out) noexcept;  // once, after the last push
+
+ private:
+  std::size_t process(const Sample& x, double dt, Event* out) noexcept;
+  MetricParams params_;
+  double dwell_;
+  Sample pending_, prev_;
+  bool have_pending_ = false, have_prev_ = false;
+  double perforation_run_ = 0.0;
+  bool perforation_reported_ = false;
+  bool target_reported_ = false;
+};
+
+// compute_metrics as a stream (the session thread): add() the samples in
+// order, then finish(). The result is compute_metrics' bit for bit (the same
+// sums in the same order). Memory: 8 bytes per sample in contact (the p95
+// needs them all) and 8 per SPARC block (sparc_rate), not the samples.
+class MetricsAccumulator {
+ public:
+  explicit MetricsAccumulator(const MetricParams& params);
+  void add(const Sample& sample);
+  Metrics finish();  // once
+  std::size_t count() const noexcept { return count_; }
+
+ private:
+  void process(const Sample& x, double dt);
+  MetricParams params_;
+  double dwell_;
+  std::size_t block_;
+  Metrics m_;
+  Sample pending_, prev_;
+  bool have_pending_ = false, have_prev_ = false;
+  double first_time_ = 0.0;
+  std::size_t count_ = 0;
+  std::vector<double> contact_forces_;
+  std::size_t cathsim_unsafe_ = 0;
+  double perforation_run_ = 0.0;
+  bool perforation_counted_ = false;
+  std::vector<double> speed_blocks_;
+  double block_sum_ = 0.0;
+  std::size_t block_fill_ = 0;
+};
+
 // Metric names as used in scenario rubrics, with the file unit in the name
 // (e.g. "path_length_mm"), the factor file unit → SI, and the getter.
 struct MetricInfo {

@@ -1,6 +1,7 @@
 // Session recording in SQLite (see recorder.h).
 #include "trainer/recorder.h"
 
+#include <algorithm>
 #include <charconv>
 
 #include <sqlite3.h>
@@ -614,7 +615,9 @@ SessionWriter::SessionWriter(SessionDatabase& db, const SessionStart& start, con
     throw;
   }
   buffer_.resize(options_.batch_samples * kSampleRecordBytes);
-  events_.reserve(256);
+  // Room for every event one batch's samples can raise: append_event between
+  // commits never allocates.
+  events_.reserve(std::max<std::size_t>(256, (options_.batch_samples + 1) * kMaxEventsPerSample));
 }
 
 SessionWriter::~SessionWriter() {

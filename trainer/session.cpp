@@ -48,7 +48,21 @@ struct HapticEnd {
   std::atomic<bool> done{false};
   StopReason reason = StopReason::TimeLimit;  // written before done (release)
   int signal = 0;
+  std::uint64_t dropped = 0;                  // the record a full ring had no room for
 };
+
+// Fills r (its sample already set) with the events of the previous sample and
+// pushes it. A full ring (`limit` records) drops it: the detector is restored
+// to before this sample, so the session thread's final EventDetector::finish
+// gives the events of the last sample that was recorded.
+bool push_record(Ring& ring, std::size_t limit, EventDetector& detector, StepRecord& r, HapticEnd& end) noexcept {
+  const EventDetector before = detector;
+  r.event_count = static_cast<std::uint8_t>(detector.push(r.sample, r.events.data()));
+  if (ring.size() < limit && ring.try_push(r)) return true;
+  detector = before;
+  end.dropped = 1;
+  return false;
+}
 
 // The stops every haptic-side driver checks before a step besides its own:
 // SIGINT/SIGTERM (the signal is recorded in `end`) and a recorder failure.
@@ -70,12 +84,12 @@ std::optional<StopReason> external_stop(const std::atomic<int>* stop_signal, con
 // stepped then).
 class ControllerCore {
  public:
-  ControllerCore(const Model& model, State& state, Controller& controller, Ring& ring, const SessionConfig& config,
-                 std::int64_t max_steps, SampleContext sc, bool wait_for_room, const std::atomic<bool>& abort,
-                 HapticEnd& end)
-      : model_(model), state_(state), controller_(controller), ring_(ring), publisher_(config.publisher),
-        stop_signal_(config.stop_signal), max_steps_(max_steps), sc_(sc), wait_for_room_(wait_for_room),
-        abort_(abort), end_(end) {}
+  ControllerCore(const Model& model, State& state, Controller& controller, Ring& ring, std::size_t ring_limit,
+                 const SessionConfig& config, std::int64_t max_steps, SampleContext sc, const MetricParams& mp,
+                 bool wait_for_room, const std::atomic<bool>& abort, HapticEnd& end)
+      : model_(model), state_(state), controller_(controller), ring_(ring), ring_limit_(ring_limit),
+        publisher_(config.publisher), stop_signal_(config.stop_signal), max_steps_(max_steps), sc_(sc),
+        detector_(mp), wait_for_room_(wait_for_room), abort_(abort), end_(end) {}
 
   bool tick() noexcept {
     if (n_ >= max_steps_) return finish(StopReason::TimeLimit);
@@ -90,17 +104,18 @@ class ControllerCore {
     r.sample = make_sample(model_, state_, last_, in, aux, last_.axial_force_N, sc_);
     if (wait_for_room_) {
       // Fast mode: no real time to keep; wait for the session thread.
-      while (ring_.size() >= Ring::capacity()) {
+      while (ring_.size() >= ring_limit_) {
         if (abort_.load(std::memory_order_acquire)) return finish(StopReason::RecorderError);
         std::this_thread::yield();
       }
     }
-    if (!ring_.try_push(r)) return finish(StopReason::RingOverflow);
+    if (!push_record(ring_, ring_limit_, detector_, r, end_)) return finish(StopReason::RingOverflow);
     if (publisher_) publisher_->publish(StepView{model_, state_, last_, r.sample, r.step});
     ++n_;
     return true;
   }
   std::int64_t steps() const noexcept { return n_; }
+  EventDetector& detector() noexcept { return detector_; }  // the session thread's, once this thread ended
 
  private:
   bool finish(StopReason reason) noexcept {
@@ -112,10 +127,12 @@ class ControllerCore {
   State& state_;
   Controller& controller_;
   Ring& ring_;
+  std::size_t ring_limit_;
   SnapshotPublisher* publisher_;
   const std::atomic<int>* stop_signal_;
   std::int64_t max_steps_;
   SampleContext sc_;
+  EventDetector detector_;
   bool wait_for_room_;
   const std::atomic<bool>& abort_;
   HapticEnd& end_;
@@ -142,10 +159,12 @@ class CoreTickable final : public haptics::Tickable {
 // replaces it with the rendered one from the pipeline's HapticSample ring.
 class DeviceStepper final : public haptics::Stepper {
  public:
-  DeviceStepper(const Model& model, State& state, Ring& ring, const SessionConfig& config, std::int64_t max_steps,
-                SampleContext sc, double target_radius, const std::atomic<bool>& abort, HapticEnd& end)
-      : model_(model), state_(state), ring_(ring), publisher_(config.publisher), stop_signal_(config.stop_signal),
-        buttons_(config.buttons), max_steps_(max_steps), sc_(sc), target_radius_(target_radius),
+  DeviceStepper(const Model& model, State& state, Ring& ring, std::size_t ring_limit, const SessionConfig& config,
+                std::int64_t max_steps, SampleContext sc, const MetricParams& mp, double target_radius,
+                const std::atomic<bool>& abort, HapticEnd& end)
+      : model_(model), state_(state), ring_(ring), ring_limit_(ring_limit), publisher_(config.publisher),
+        stop_signal_(config.stop_signal), buttons_(config.buttons), max_steps_(max_steps), sc_(sc), detector_(mp),
+        target_radius_(target_radius),
         hold_steps_(config.target_hold_s > 0.0 ? std::max<std::int64_t>(1, steps_for(config.target_hold_s, model.params.dt)) : 0),
         abort_(abort), end_(end) {}
 
@@ -162,7 +181,7 @@ class DeviceStepper final : public haptics::Stepper {
     StepRecord r;
     r.step = static_cast<std::uint64_t>(n_);
     r.sample = make_sample(model_, state_, last_, input, aux, last_.axial_force_N, sc_);
-    if (!ring_.try_push(r)) return finish(StopReason::RingOverflow);
+    if (!push_record(ring_, ring_limit_, detector_, r, end_)) return finish(StopReason::RingOverflow);
     if (publisher_) publisher_->publish(StepView{model_, state_, last_, r.sample, r.step});
     ++n_;
     if (hold_steps_ > 0 && sc_.has_target && r.sample.target_distance <= target_radius_) {
@@ -177,6 +196,7 @@ class DeviceStepper final : public haptics::Stepper {
     out.faults = faults;  // a zeroed step makes force safety zero the device at once
     return out;
   }
+  EventDetector& detector() noexcept { return detector_; }  // the session thread's, once the loop stopped
 
  private:
   haptics::HapticOutput finish(StopReason reason) noexcept {
@@ -187,11 +207,13 @@ class DeviceStepper final : public haptics::Stepper {
   const Model& model_;
   State& state_;
   Ring& ring_;
+  std::size_t ring_limit_;
   SnapshotPublisher* publisher_;
   const std::atomic<int>* stop_signal_;
   ButtonMap buttons_;
   std::int64_t max_steps_;
   SampleContext sc_;
+  EventDetector detector_;
   double target_radius_;
   std::int64_t hold_steps_;
   const std::atomic<bool>& abort_;
@@ -349,6 +371,10 @@ SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) 
   if (!sm.scenario.targets.empty() && config.target_index >= sm.scenario.targets.size())
     throw InputError("run_session: target", "index " + std::to_string(config.target_index),
                      "an index below the scenario's " + std::to_string(sm.scenario.targets.size()) + " targets");
+  if (config.ring_capacity > kSessionRingCapacity)
+    throw InputError("run_session: ring_capacity", std::to_string(config.ring_capacity),
+                     "at most kSessionRingCapacity = " + std::to_string(kSessionRingCapacity) + " records (0: all)");
+  const std::size_t ring_limit = config.ring_capacity > 0 ? config.ring_capacity : kSessionRingCapacity;
 
   const double max_time =
       config.max_time_s > 0.0 ? config.max_time_s : (sm.scenario.limits.time > 0.0 ? sm.scenario.limits.time : 600.0);
@@ -366,6 +392,7 @@ SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) 
     config.device->open();
     try {
       config.device->calibrate();
+      if (config.on_device_open) config.on_device_open(*config.device);
     } catch (...) {
       config.device->close();
       throw;
@@ -395,7 +422,6 @@ SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) 
 
   SessionResult result;
   result.session_id = writer ? writer->session_id() : 0;
-  result.samples.reserve(static_cast<std::size_t>(std::min<std::int64_t>(max_steps, 4'000'000)));
 
   auto ring = std::make_unique<Ring>();
   std::atomic<bool> abort{false};
@@ -421,8 +447,8 @@ SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) 
 
   const Clock::time_point t0 = Clock::now();
   if (config.controller) {
-    core = std::make_unique<ControllerCore>(model, state, *config.controller, *ring, config, max_steps, sc,
-                                            config.mode == SessionMode::Fast, abort, end);
+    core = std::make_unique<ControllerCore>(model, state, *config.controller, *ring, ring_limit, config, max_steps, sc,
+                                            mp, config.mode == SessionMode::Fast, abort, end);
     if (config.mode == SessionMode::Fast) {
       fast_thread = std::thread([&c = *core, &cpu = result.haptic_cpu_s] {
         while (c.tick()) {
@@ -443,7 +469,8 @@ SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) 
     const double radius = config.target_index < sm.scenario.targets.size()
                               ? sm.scenario.targets[config.target_index].success_radius
                               : 0.0;
-    stepper = std::make_unique<DeviceStepper>(model, state, *ring, config, max_steps, sc, radius, abort, end);
+    stepper = std::make_unique<DeviceStepper>(model, state, *ring, ring_limit, config, max_steps, sc, mp, radius, abort,
+                                              end);
     pipeline = std::make_unique<haptics::HapticPipeline>(device, *stepper, *safety, *haptic_snapshots, *haptic_samples,
                                                          commands);
     commands.try_push(haptics::Command{haptics::CommandKind::EngageForces});
@@ -457,16 +484,28 @@ SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) 
   bool have_hs = false;
   std::uint64_t unmatched_force = 0;
   std::string recorder_error;
-  auto record = [&](const StepRecord& r) {
-    result.samples.push_back(r.sample);
+  MetricsAccumulator metrics(mp);
+  std::int64_t recorded = 0;
+  // A sample waits here until the next record brings its events (or the end).
+  std::optional<Sample> held;
+  auto commit_sample = [&](const Sample& s, const Event* events, std::size_t n_events) {
+    result.events.insert(result.events.end(), events, events + n_events);
+    metrics.add(s);
+    if (config.keep_samples) result.samples.push_back(s);
+    ++recorded;
     if (writer && recorder_error.empty()) {
       try {
-        writer->append(r.sample);
+        for (std::size_t i = 0; i < n_events; ++i) writer->append_event(events[i]);  // in the sample's batch
+        writer->append(s);
       } catch (const std::exception& e) {
         recorder_error = e.what();
         abort.store(true, std::memory_order_release);
       }
     }
+  };
+  auto record = [&](const StepRecord& r) {
+    if (held) commit_sample(*held, r.events.data(), r.event_count);
+    held = r.sample;
   };
   // Pops what is there; returns the number of samples recorded. `final`:
   // the haptic thread has stopped (a missing HapticSample will not come).
@@ -512,7 +551,7 @@ SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) 
   auto progress = [&] {
     if (!config.on_progress) return;
     SessionProgress p;
-    p.samples = static_cast<std::int64_t>(result.samples.size());
+    p.samples = recorded;
     p.sim_time_s = static_cast<double>(p.samples) * dt;
     p.max_time_s = max_time;
     p.wall_s = seconds_since(t0);
@@ -554,17 +593,23 @@ SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) 
     config.device->close();
   }
   drain(true);
+  if (held) {  // the haptic thread has ended: its detector is this thread's now
+    Event last[kMaxEventsPerSample];
+    const std::size_t n = core ? core->detector().finish(last) : stepper->detector().finish(last);
+    commit_sample(*held, last, n);
+    held.reset();
+  }
   progress();
   result.wall_s = seconds_since(t0);
 
   // ---- the end: metrics, events, score, digest; stored with the session ----
   result.reason = end.reason;
   result.signal = end.signal;
-  result.steps = static_cast<std::int64_t>(result.samples.size());
+  result.steps = recorded;
   result.sim_time_s = static_cast<double>(result.steps) * dt;
   result.final_digest = state_digest(state);
   result.faults = state.faults;
-  result.ring_dropped = ring->dropped();
+  result.ring_dropped = end.dropped;
   if (!recorder_error.empty()) result.reason = StopReason::RecorderError;
   switch (result.reason) {
     case StopReason::ControllerFinished:
@@ -583,13 +628,11 @@ SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) 
   if (unmatched_force > 0)
     result.message += "; " + std::to_string(unmatched_force) + " sample(s) record the commanded, not the rendered, force";
 
-  result.metrics = compute_metrics(result.samples, mp);
-  result.events = detect_events(result.samples, mp);
+  result.metrics = metrics.finish();
   result.score = score_session(result.metrics, sm.scenario.rubric);
 
   if (writer && recorder_error.empty()) {
     try {
-      for (const Event& e : result.events) writer->append_event(e);
       writer->flush();
       config.db->store_metrics(result.session_id, result.metrics);
       config.db->store_score(result.session_id, result.score);

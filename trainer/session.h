@@ -35,11 +35,22 @@
 // (SIGINT/SIGTERM: the session is finished cleanly, status `incomplete`); a
 // ring overflow (status `failed`). The first three end `complete`.
 //
-// At the end, over the whole stream: compute_metrics, detect_events (stored
-// with the last batch), score_session with the scenario's rubric, the final
-// state digest; all stored with the session.
+// Events stream with the samples: the haptic thread runs an EventDetector
+// (detect_events' rules, allocation-free) and each StepRecord carries the
+// events of the sample before it (a sample's events are known once the next
+// sample closes its interval). The session thread appends a sample's events to
+// the writer just before the sample itself, so they are committed in the same
+// batch: a session killed with SIGKILL keeps its events up to its last
+// committed batch with the samples. The metrics are accumulated as the samples
+// arrive (MetricsAccumulator); the session keeps no copy of the stream unless
+// SessionConfig::keep_samples (memory grows with the session's length, never
+// with its time limit).
+//
+// At the end: the last sample's events, the metrics, score_session with the
+// scenario's rubric, the final state digest; all stored with the session.
 #pragma once
 
+#include <array>
 #include <atomic>
 #include <cstdint>
 #include <functional>
@@ -168,10 +179,13 @@ struct SessionProgress {
   std::int64_t committed_batches = 0;
 };
 
-// One step as it travels through the ring.
+// One step as it travels through the ring: its sample, and the events of the
+// previous step's sample (EventDetector::push; none with the first step).
 struct StepRecord {
   std::uint64_t step = 0;
   Sample sample;
+  std::uint8_t event_count = 0;
+  std::array<Event, kMaxEventsPerSample> events{};
 };
 inline constexpr std::size_t kSessionRingCapacity = 8192;  // 8 s at 1 kHz
 
@@ -191,11 +205,22 @@ struct SessionConfig {
   std::int64_t trainee_id = 0;
   std::string input_detail;                  // stored with the session (script path, port, …)
   std::size_t batch_samples = 100;
+  // Keep every sample in SessionResult::samples (grown by the session thread).
+  // Off: only the database holds the stream (e.g. `endotrainer run`, whose
+  // report loads it from there); the metrics and events do not need it.
+  bool keep_samples = true;
+  // Records the ring may hold before a realtime session fails with a ring
+  // overflow, in [1, kSessionRingCapacity]; 0: kSessionRingCapacity. (A
+  // smaller ring fails sooner when the session thread stalls.)
+  std::size_t ring_capacity = 0;
 
   haptics::LoopConfig loop;                  // realtime mode (rate_hz is set to 1/dt)
   const std::atomic<int>* stop_signal = nullptr;  // non-zero: stop (the value names the signal)
   SnapshotPublisher* publisher = nullptr;    // the visual thread's hook (optional)
   std::function<void(const SessionProgress&)> on_progress;  // from the session thread
+  // Device sessions: called once the device is opened and calibrated, before
+  // the haptic loop starts (e.g. to read a UdpDevice's bound_port()).
+  std::function<void(haptics::Device&)> on_device_open;
 };
 
 struct SessionResult {
@@ -210,8 +235,8 @@ struct SessionResult {
   double haptic_cpu_s = 0.0;                 // fast mode: CPU time of the haptic thread
   std::uint64_t final_digest = 0;            // state_digest after the last step
   std::uint64_t ring_dropped = 0;            // samples the ring had no room for
-  std::vector<Sample> samples;
-  std::vector<Event> events;
+  std::vector<Sample> samples;               // the recorded stream (empty without keep_samples)
+  std::vector<Event> events;                 // detect_events of the recorded stream
   Metrics metrics;
   Score score;
   StepFaults faults;                         // the engine's recovered faults
@@ -222,7 +247,7 @@ struct SessionResult {
 
 // Runs one session on `sm` (its model, scenario limits, rubric and targets).
 // Throws InputError for a bad configuration (no or two inputs, a device in
-// fast mode, a target index out of range) and for a database that cannot
+// fast mode, a target index or ring capacity out of range) and for a database that cannot
 // record; a recorder failure during the run ends it `failed` instead.
 SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config);
 

@@ -136,6 +136,16 @@ bool metrics_equal(const Metrics& a, const Metrics& b) {
   return true;
 }
 
+void expect_events_equal(const std::vector<Event>& got, const std::vector<Event>& want) {
+  ASSERT_EQ(got.size(), want.size());
+  for (std::size_t i = 0; i < want.size(); ++i) {
+    EXPECT_EQ(got[i].kind, want[i].kind) << i;
+    EXPECT_EQ(got[i].time, want[i].time) << i;
+    EXPECT_EQ(got[i].value, want[i].value) << i;
+    EXPECT_TRUE(got[i].magnitude == want[i].magnitude) << i;
+  }
+}
+
 TEST(Session, ScriptControllerFollowsTheScriptAndItsButtons) {
   const OfflineRun& ref = reference();
   // Finished once t > 3 s: the step at t = 3.001 s is the last.
@@ -210,6 +220,11 @@ TEST(Session, FastSessionRecordsAndReplaysBitForBit) {
   }
   EXPECT_EQ(fluoro_on, 1);
   EXPECT_EQ(contrast, 1);
+  // The events streamed through the ring are detect_events' of the whole
+  // stream, in order, and stored so; the streamed metrics are compute_metrics'.
+  expect_events_equal(r.events, detect_events(ref.samples, session_metric_params(sm, 0)));
+  expect_events_equal(events, r.events);
+  EXPECT_TRUE(metrics_equal(r.metrics, compute_metrics(ref.samples, session_metric_params(sm, 0))));
   const ScoreSummary score = db.load_score(r.session_id);
   EXPECT_TRUE(score.passed);
   EXPECT_DOUBLE_EQ(score.overall, r.score.overall);
@@ -226,6 +241,32 @@ TEST(Session, FastSessionRecordsAndReplaysBitForBit) {
   EXPECT_TRUE(check.metrics_checked);
   EXPECT_TRUE(check.metrics_match) << check.metrics_detail;
   EXPECT_TRUE(metrics_equal(check.metrics, r.metrics));
+}
+
+// Without keep_samples the session holds no copy of the stream; its events,
+// metrics and record are the same.
+TEST(Session, SessionWithoutKeptSamplesHasTheSameEventsMetricsAndRecord) {
+  const ScenarioModel& sm = small_scenario_model();
+  const OfflineRun& ref = reference();
+  TempDir dir("nokeep");
+  SessionDatabase db(dir.file("s.sqlite"));
+  ScriptController controller(script());
+  SessionConfig cfg;
+  cfg.controller = &controller;
+  cfg.db = &db;
+  cfg.keep_samples = false;
+  cfg.batch_samples = 37;
+  const SessionResult r = run_session(sm, cfg);
+  EXPECT_EQ(r.status, SessionStatus::Complete);
+  EXPECT_TRUE(r.samples.empty());
+  ASSERT_EQ(r.steps, ref.steps);
+  const MetricParams mp = session_metric_params(sm, 0);
+  expect_events_equal(r.events, detect_events(ref.samples, mp));
+  EXPECT_TRUE(metrics_equal(r.metrics, compute_metrics(ref.samples, mp)));
+  const std::vector<Sample> stored = db.load_samples(r.session_id);
+  ASSERT_EQ(stored.size(), ref.samples.size());
+  expect_prefix_bit_equal(stored, ref.samples, stored.size());
+  expect_events_equal(db.load_events(r.session_id), r.events);
 }
 
 TEST(Session, ReplayFindsATamperedRecord) {
@@ -413,6 +454,98 @@ TEST(Session, DeviceSessionRunsThroughForceSafety) {
   EXPECT_TRUE(check.ok()) << check.mismatch_detail << check.metrics_detail;
 }
 
+// A ScriptedDevice that logs every force it is told to render (into room
+// reserved up front: the haptic thread never allocates).
+class ForceLogDevice final : public haptics::Device {
+ public:
+  ForceLogDevice(haptics::Script script, double dt, std::size_t room) : inner_(std::move(script), dt) {
+    forces.reserve(room);
+  }
+  const haptics::DeviceSpec& spec() const noexcept override { return inner_.spec(); }
+  void open() override { inner_.open(); }
+  void close() noexcept override { inner_.close(); }
+  void calibrate() override { inner_.calibrate(); }
+  bool read(haptics::DeviceInput& in) noexcept override { return inner_.read(in); }
+  void write(const haptics::DeviceForce& f) noexcept override {
+    inner_.write(f);
+    if (forces.size() < forces.capacity()) forces.push_back(inner_.last_force().axial_force_n);
+  }
+  void enable_forces(bool on) noexcept override {
+    inner_.enable_forces(on);
+    forces_enabled = on;
+  }
+  haptics::DeviceStatus status() const noexcept override { return inner_.status(); }
+  std::vector<double> forces;  // axial force of every write, in order
+  bool forces_enabled = false;
+
+ private:
+  haptics::ScriptedDevice inner_;
+};
+
+// The session thread stalls (another connection holds the database's write
+// lock for 1.5 s, so the recorder's commit waits in SQLite's busy handler)
+// while a real-time device session runs with a 128-record ring: the haptic
+// thread overflows the ring, ends the session and commands zero force from
+// then on, while the session thread is still stuck; once the lock goes, the
+// session ends `failed` with a message naming the overflow, everything before
+// it is recorded, and the device is left at zero force with forces disabled.
+TEST(Session, StalledRecorderOverflowsTheRingAndFailsTheSessionAtZeroForce) {
+  const ScenarioModel& sm = small_scenario_model();
+  TempDir dir("overflow");
+  const std::string path = dir.file("s.sqlite");
+  SessionDatabase db(path);
+  ForceLogDevice device(script(), sm.model->params.dt, 100000);
+  std::atomic<int> phase{0};  // 1: the session runs; 2: the lock is held
+  std::thread locker([&] {
+    while (phase.load() == 0) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    sqlite3* other = nullptr;
+    ASSERT_EQ(sqlite3_open(path.c_str(), &other), SQLITE_OK);
+    sqlite3_busy_timeout(other, 10000);
+    ASSERT_EQ(sqlite3_exec(other, "BEGIN IMMEDIATE", nullptr, nullptr, nullptr), SQLITE_OK) << sqlite3_errmsg(other);
+    phase.store(2);
+    std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+    EXPECT_EQ(sqlite3_exec(other, "COMMIT", nullptr, nullptr, nullptr), SQLITE_OK);
+    sqlite3_close(other);
+  });
+  SessionConfig cfg;
+  cfg.mode = SessionMode::Realtime;
+  cfg.device = &device;
+  cfg.db = &db;
+  cfg.max_time_s = 20.0;
+  cfg.loop.realtime = false;
+  cfg.force_limits.max_force_n = 0.5;
+  cfg.ring_capacity = 128;
+  cfg.on_progress = [&](const SessionProgress&) {
+    if (phase.load() == 0) phase.store(1);
+  };
+  const SessionResult r = run_session(sm, cfg);
+  if (phase.load() == 0) phase.store(1);  // let the locker end if the session never reported progress
+  locker.join();
+
+  EXPECT_EQ(r.status, SessionStatus::Failed);
+  EXPECT_EQ(r.reason, StopReason::RingOverflow);
+  EXPECT_EQ(r.ring_dropped, 1u);
+  EXPECT_NE(r.message.find("sample ring overflow (the session thread fell behind): 1 sample(s) dropped after step " +
+                           std::to_string(r.steps)),
+            std::string::npos)
+      << r.message;
+  ASSERT_GT(r.steps, 100);
+  EXPECT_LT(r.steps, 10000);  // it ended at the stall, not at the time limit
+  // The record holds every step before the overflow, and says why it ends.
+  const SessionInfo info = db.session(r.session_id);
+  EXPECT_EQ(info.status, SessionStatus::Failed);
+  EXPECT_EQ(info.message, r.message);
+  EXPECT_FALSE(info.has_final_digest);
+  EXPECT_EQ(info.samples, r.steps);
+  // Zero force from the overflow on (force safety's slew brings the last
+  // command to zero within 5 steps: 0.5 N at 100 N/s), on every tick of the
+  // stall, and at the end.
+  const std::size_t from = static_cast<std::size_t>(r.steps) + 10;
+  ASSERT_GT(device.forces.size(), from + 100) << "the loop did not keep writing while the session thread stalled";
+  for (std::size_t i = from; i < device.forces.size(); ++i) ASSERT_EQ(device.forces[i], 0.0) << "write " << i;
+  EXPECT_FALSE(device.forces_enabled);
+}
+
 TEST(Session, UdpDeviceSessionEndToEnd) {
   // A bridge plays the script over loopback UDP at 1 kHz while a real-time
   // device session runs on a UdpDevice: every recorded input is one the bridge
@@ -422,13 +555,15 @@ TEST(Session, UdpDeviceSessionEndToEnd) {
   TempDir dir("udp");
   SessionDatabase db(dir.file("s.sqlite"));
   haptics::UdpDeviceConfig uc;
-  uc.port = static_cast<std::uint16_t>(20000 + getpid() % 20000);
+  uc.port = 0;  // an ephemeral port: the session opens the device, the bridge starts once it knows the port
   haptics::UdpDevice device(haptics::coaxial_device_spec(), uc);
   std::atomic<bool> stop_bridge{false};
   haptics::ScriptBridgeStats bridge_stats;
   std::vector<haptics::DeviceInput> sent;
-  std::thread bridge([&] {
-    haptics::ScriptBridge b(script(), 1e-3, "127.0.0.1", uc.port);
+  std::uint16_t port = 0;
+  std::thread bridge;
+  auto bridge_main = [&] {
+    haptics::ScriptBridge b(script(), 1e-3, "127.0.0.1", port);
     sent.reserve(b.count());
     auto next = std::chrono::steady_clock::now();
     haptics::udp_protocol::Packet force;
@@ -444,8 +579,12 @@ TEST(Session, UdpDeviceSessionEndToEnd) {
       std::this_thread::sleep_for(std::chrono::milliseconds(1));
     }
     bridge_stats = b.stats();
-  });
+  };
   SessionConfig cfg;
+  cfg.on_device_open = [&](haptics::Device& d) {
+    port = static_cast<haptics::UdpDevice&>(d).bound_port();
+    bridge = std::thread(bridge_main);
+  };
   cfg.mode = SessionMode::Realtime;
   cfg.device = &device;
   cfg.db = &db;
@@ -455,7 +594,9 @@ TEST(Session, UdpDeviceSessionEndToEnd) {
   cfg.input_detail = "udp";
   const SessionResult r = run_session(sm, cfg);
   stop_bridge.store(true);
+  ASSERT_TRUE(bridge.joinable()) << "on_device_open was not called";
   bridge.join();
+  EXPECT_NE(port, 0);
   EXPECT_EQ(r.status, SessionStatus::Complete);
   ASSERT_EQ(r.steps, 500);
   // Each recorded insertion is the held last sample or a newer one the bridge sent.
@@ -491,19 +632,25 @@ TEST(Session, RejectsBadConfigurations) {
   bad_target.controller = &controller;
   bad_target.target_index = 5;
   EXPECT_THROW(run_session(sm, bad_target), InputError);
+  SessionConfig big_ring;
+  big_ring.controller = &controller;
+  big_ring.ring_capacity = kSessionRingCapacity + 1;
+  EXPECT_THROW(run_session(sm, big_ring), InputError);
   EXPECT_THROW(ScriptController(haptics::parse_script("0 1 2 3", haptics::DeviceKind::Stylus3Dof, "s")), InputError);
 }
 
 // Issue 6 acceptance, end to end: a forked child runs a recording session
 // (fast, a 60 s script) and is killed with SIGKILL mid-run; the database keeps
-// every committed batch, bit-identical to the offline run, the session is
-// marked incomplete on the next open, and what was kept still replays.
+// every committed batch, bit-identical to the offline run, with every event of
+// those samples (the events stream with the samples: the pedal goes on at 0 s,
+// off at 0.2 s, on at 0.3 s, all before the 5th batch), the session is marked
+// incomplete on the next open, and what was kept still replays.
 TEST(Session, SigkillMidSessionKeepsCommittedBatches) {
   const ScenarioModel& sm = small_scenario_model();
   (void)reference();  // build everything before forking
   TempDir dir("sigkill");
   const std::string path = dir.file("s.sqlite");
-  const char* long_script = "0 0 0 1\n2 50 90 1\n60 50 90 0\n";
+  const char* long_script = "0 0 0 1\n0.2 5 0 0\n0.3 7.5 0 1\n2 50 90 1\n60 50 90 0\n";
   int fds[2];
   ASSERT_EQ(pipe(fds), 0);
   const pid_t child = fork();
@@ -561,6 +708,19 @@ TEST(Session, SigkillMidSessionKeepsCommittedBatches) {
   EXPECT_TRUE(check.ok()) << check.mismatch_detail;
   EXPECT_FALSE(check.digest_checked);
   EXPECT_FALSE(check.metrics_checked);
+
+  // The events of the kept samples are all there, exactly detect_events' of
+  // the kept stream (none of a sample that was not committed).
+  const std::vector<Event> events = db.load_events(id);
+  const std::vector<Event> want = detect_events(kept, session_metric_params(sm, 0));
+  ASSERT_GE(want.size(), 3u);
+  EXPECT_EQ(want[0].kind, EventKind::FluoroscopyOn);
+  EXPECT_EQ(want[0].time, 0.0);
+  expect_events_equal(events, want);
+  bool off_at_02 = false;
+  for (const Event& e : events) off_at_02 |= e.kind == EventKind::FluoroscopyOff && std::abs(e.time - 0.2) < 1e-9;
+  EXPECT_TRUE(off_at_02) << "the pedal release at 0.2 s (batch 2) was not kept";
+  EXPECT_LE(events.back().time, kept.back().time);
 }
 
 // Schema version 1 files (before scenario_path, final_digest, …) are migrated
