@@ -4,7 +4,8 @@
 // Include it in exactly one translation unit of a test executable (each
 // tests/<module>/test_*.cpp is its own executable). Every operator new in the
 // process is counted; a test reads heap_allocations() before and after the
-// code under test. noinline keeps GCC 12 from pairing the inlined malloc/free
+// code under test; heap_allocations_this_thread() counts only the calling
+// thread's (for a thread that must not allocate while others may). noinline keeps GCC 12 from pairing the inlined malloc/free
 // with new/delete in its (false) mismatched-new-delete warning.
 #pragma once
 
@@ -14,11 +15,14 @@
 
 namespace endo::test_support {
 inline std::atomic<long> heap_allocation_count{0};
+inline thread_local long heap_allocation_count_this_thread = 0;  // constant-initialised: safe in operator new
 inline long heap_allocations() { return heap_allocation_count.load(std::memory_order_relaxed); }
+inline long heap_allocations_this_thread() { return heap_allocation_count_this_thread; }
 }  // namespace endo::test_support
 
 [[gnu::noinline]] void* operator new(std::size_t n) {
   endo::test_support::heap_allocation_count.fetch_add(1, std::memory_order_relaxed);
+  ++endo::test_support::heap_allocation_count_this_thread;
   if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
   throw std::bad_alloc();
 }

@@ -650,6 +650,7 @@ int run_command(const std::vector<std::string>& args) {
   cfg.max_time_s = max_time;
   cfg.target_index = static_cast<std::size_t>(target);
   cfg.stop_signal = &g_stop_signal;
+  cfg.keep_samples = false;  // the database holds the stream; the report reads it from there
   if (pilot) {
     cfg.controller = pilot.get();
     cfg.input_detail = "autopilot";
@@ -737,7 +738,7 @@ int run_command(const std::vector<std::string>& args) {
   ReportInput report;
   report.scenario = &sm.scenario;
   report.session = db.session(r.session_id);
-  report.samples = r.samples;
+  report.samples = db.load_samples(r.session_id);
   report.events = r.events;
   report.metrics = r.metrics;
   report.score = r.score;

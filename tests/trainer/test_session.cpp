@@ -146,6 +146,16 @@ void expect_events_equal(const std::vector<Event>& got, const std::vector<Event>
   }
 }
 
+// The tests' bake cache lives under the test temporary folder, never in the
+// working folder (running a test from the repository root leaves nothing there).
+TEST(Session, BakeCacheIsUnderTheTestTempFolder) {
+  (void)session_testing::renal_anatomy();
+  const std::string dir = session_testing::bake_cache_dir();
+  EXPECT_EQ(dir.rfind(::testing::TempDir(), 0), 0u) << dir;
+  ASSERT_TRUE(std::filesystem::is_directory(dir)) << dir;
+  EXPECT_FALSE(std::filesystem::is_empty(dir)) << "the bake was not cached in " << dir;
+}
+
 TEST(Session, ScriptControllerFollowsTheScriptAndItsButtons) {
   const OfflineRun& ref = reference();
   // Finished once t > 3 s: the step at t = 3.001 s is the last.

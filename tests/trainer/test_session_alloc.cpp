@@ -1,15 +1,19 @@
-// A running session allocates nothing (DESIGN.md "Threads and what they
-// share": nothing the haptic thread touches allocates). The publisher hook
-// reads the process-wide operator new count from inside the haptic thread at
-// two steps; between them the haptic thread stepped, pushed into the ring and
-// published, and the session thread drained the ring and committed batches
-// to SQLite (which allocates through malloc, not operator new). Both counts
-// must be equal: no operator new in either thread while the session runs.
+// The haptic thread of a running session allocates nothing (DESIGN.md
+// "Threads and what they share": nothing the haptic thread touches
+// allocates). The publisher hook reads the haptic thread's own operator new
+// count at two steps; between them it stepped, detected the events, pushed
+// into the ring and published, while the session thread drained the ring,
+// committed batches to SQLite and grew the stream's storage (samples,
+// events, the metrics' contact forces: the session thread may allocate; its
+// memory grows with the session, not with its time limit). Both counts must
+// be equal: no operator new in the haptic thread while the session runs.
 #include <gtest/gtest.h>
 #include <unistd.h>
 
 #include <filesystem>
 #include <string>
+#include <thread>
+#include <vector>
 
 #include "../allocation_counter.h"
 #include "test_session_model.h"
@@ -20,14 +24,14 @@ namespace {
 
 using namespace endo;
 using namespace endo::trainer;
-using endo::test_support::heap_allocations;
+using endo::test_support::heap_allocations_this_thread;
 
 class CountAt final : public SnapshotPublisher {
  public:
   CountAt(std::uint64_t first, std::uint64_t last) : first_(first), last_(last) {}
   void publish(const StepView& v) noexcept override {
-    if (v.step == first_) at_first = heap_allocations();
-    if (v.step == last_) at_last = heap_allocations();
+    if (v.step == first_) at_first = heap_allocations_this_thread();
+    if (v.step == last_) at_last = heap_allocations_this_thread();
   }
   long at_first = -1, at_last = -1;
 
@@ -67,7 +71,7 @@ void check(SessionMode mode, double seconds, std::uint64_t first, std::uint64_t 
     ASSERT_EQ(r.status, SessionStatus::Complete);
     ASSERT_GT(r.steps, static_cast<std::int64_t>(last));
     ASSERT_GE(counter.at_first, 0);
-    EXPECT_EQ(counter.at_last - counter.at_first, 0) << "operator new calls while the session ran";
+    EXPECT_EQ(counter.at_last - counter.at_first, 0) << "operator new calls in the haptic thread while the session ran";
     EXPECT_GE(db.session(r.session_id).batches, static_cast<std::int64_t>((last - first) / 100));
   }
   for (const char* s : {"", "-wal", "-shm"}) std::filesystem::remove(path + s);
@@ -77,6 +81,21 @@ TEST(SessionAlloc, FastSessionAllocatesNothingWhileRunning) { check(SessionMode:
 
 TEST(SessionAlloc, RealtimeSessionAllocatesNothingWhileRunning) {
   check(SessionMode::Realtime, 0.4, 50, 350, "realtime");
+}
+
+// The per-thread count sees this thread's operator new and not another's.
+TEST(SessionAlloc, TheHapticCountIsPerThread) {
+  long other_own = -1, other_before = 0;
+  std::thread t([&] {
+    other_before = heap_allocations_this_thread();
+    volatile std::size_t n = 8;
+    std::vector<int> v(n, 1);
+    other_own = heap_allocations_this_thread() - other_before + (v[n - 1] - 1);
+  });
+  const long mine = heap_allocations_this_thread();
+  t.join();
+  EXPECT_EQ(other_own, 1);
+  EXPECT_EQ(heap_allocations_this_thread(), mine);  // the other thread's allocation is not ours
 }
 
 }  // namespace

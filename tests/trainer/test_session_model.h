@@ -1,16 +1,32 @@
 // The session tests' model: the small renal phantom of tests/step/step_fixtures.h
 // (same source, bake parameters, test wire and 151 rod nodes), baked through a
-// cache in the tests' working folder. ctest runs each test of a file as its own
-// process; the cache lets all but the first load the bake instead of redoing it
-// (the cache's writes are atomic, so parallel processes may share it).
+// cache under the test temporary folder (testing::TempDir(), $TEST_TMPDIR or
+// /tmp), one per user and source tree, never in the working folder. ctest runs
+// each test of a file as its own process; the cache lets all but the first load
+// the bake instead of redoing it (the cache's writes are atomic, so parallel
+// processes may share it).
 #pragma once
 
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <functional>
 #include <memory>
+#include <string>
 
 #include "../step/step_fixtures.h"
 #include "engine/anatomy/bake.h"
 
 namespace endo::session_testing {
+
+// <temp>/endo_session_test_cache_<uid>_<hash of the source tree's path>.
+inline std::string bake_cache_dir() {
+  char tag[48];
+  std::snprintf(tag, sizeof tag, "%u_%016zx", static_cast<unsigned>(getuid()), std::hash<std::string>{}(ENDO_SOURCE_DIR));
+  std::string dir = ::testing::TempDir();
+  if (!dir.empty() && dir.back() != '/') dir += '/';
+  return dir + "endo_session_test_cache_" + tag;
+}
 
 inline std::shared_ptr<const anatomy::AnatomyModel> renal_anatomy() {
   static const std::shared_ptr<const anatomy::AnatomyModel> model = [] {
@@ -18,7 +34,7 @@ inline std::shared_ptr<const anatomy::AnatomyModel> renal_anatomy() {
     p.grading = {1e-3, 1e-3};
     p.decimate_to_facets = 3000;
     anatomy::BakeOptions o;
-    o.cache_dir = "session_test_cache";
+    o.cache_dir = bake_cache_dir();
     return anatomy::bake_anatomy(step_testing::small_renal(), p, o).model;
   }();
   return model;
