@@ -28,7 +28,11 @@ void discard_temp(int fd, const std::string& temp) {
 
 }  // namespace
 
-void write_file_atomic(const std::string& path, std::string_view bytes) {
+namespace {
+
+// Step 1 of both writers: the bytes into "<path>.tmp.<pid>", fsynced and
+// closed. Returns the temporary's name; on failure removes it and throws.
+std::string write_temp(const std::string& path, std::string_view bytes) {
   if (path.empty()) throw InputError("(empty path)", "an empty output path", "a file path");
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) {
@@ -64,14 +68,12 @@ void write_file_atomic(const std::string& path, std::string_view bytes) {
     discard_temp(-1, temp);
     throw InputError(path, "close failed: " + errno_text(err), "a device that accepts writes");
   }
-  if (std::rename(temp.c_str(), path.c_str()) != 0) {
-    const int err = errno;
-    discard_temp(-1, temp);
-    throw InputError(path, "cannot rename '" + temp + "' over it: " + errno_text(err),
-                     "a path that can be replaced");
-  }
-  // Make the rename itself durable: fsync the directory (best effort; some
-  // file systems refuse fsync on directories, which does not lose the data).
+  return temp;
+}
+
+// Make a rename durable: fsync the file's directory (best effort; some file
+// systems refuse fsync on directories, which does not lose the data).
+void sync_parent(const std::string& path) {
   std::filesystem::path dir = std::filesystem::path(path).parent_path();
   if (dir.empty()) dir = ".";
   const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
@@ -79,6 +81,74 @@ void write_file_atomic(const std::string& path, std::string_view bytes) {
     (void)::fsync(dfd);
     ::close(dfd);
   }
+}
+
+}  // namespace
+
+void write_file_atomic(const std::string& path, std::string_view bytes) {
+  const std::string temp = write_temp(path, bytes);
+  if (std::rename(temp.c_str(), path.c_str()) != 0) {
+    const int err = errno;
+    discard_temp(-1, temp);
+    throw InputError(path, "cannot rename '" + temp + "' over it: " + errno_text(err),
+                     "a path that can be replaced");
+  }
+  sync_parent(path);
+}
+
+void write_files_atomic(const std::vector<std::pair<std::string, std::string_view>>& files) {
+  // 1. Every temporary, complete on disk.
+  std::vector<std::string> temps;
+  temps.reserve(files.size());
+  try {
+    for (const auto& [path, bytes] : files) temps.push_back(write_temp(path, bytes));
+  } catch (...) {
+    for (const std::string& t : temps) discard_temp(-1, t);
+    throw;
+  }
+  // 2. Keep the previous versions, then rename in order; undo on failure.
+  const std::string pid = std::to_string(static_cast<long>(::getpid()));
+  std::vector<std::string> previous(files.size());  // "" when there was none
+  auto drop_previous = [&] {
+    for (const std::string& old : previous)
+      if (!old.empty()) ::unlink(old.c_str());
+  };
+  for (std::size_t i = 0; i < files.size(); ++i) {
+    const std::string& path = files[i].first;
+    std::error_code ec;
+    if (!std::filesystem::exists(path, ec)) continue;
+    const std::string old = path + ".old." + pid;
+    ::unlink(old.c_str());
+    const bool linked = ::link(path.c_str(), old.c_str()) == 0;
+    const int link_err = errno;
+    if (!linked && !std::filesystem::copy_file(path, old, std::filesystem::copy_options::overwrite_existing, ec)) {
+      for (const std::string& t : temps) discard_temp(-1, t);
+      drop_previous();
+      throw InputError(path,
+                       "cannot keep its previous version as '" + old + "': " + errno_text(link_err) +
+                           (ec ? "; copy: " + ec.message() : std::string()),
+                       "a folder where files can be linked or copied");
+    }
+    previous[i] = old;
+  }
+  for (std::size_t i = 0; i < files.size(); ++i) {
+    if (std::rename(temps[i].c_str(), files[i].first.c_str()) == 0) continue;
+    const int err = errno;
+    for (std::size_t j = 0; j < i; ++j) {  // back to what was there
+      if (!previous[j].empty()) {
+        if (std::rename(previous[j].c_str(), files[j].first.c_str()) == 0) previous[j].clear();
+      } else {
+        ::unlink(files[j].first.c_str());
+      }
+    }
+    for (std::size_t j = i; j < files.size(); ++j) discard_temp(-1, temps[j]);
+    drop_previous();
+    throw InputError(files[i].first, "cannot rename '" + temps[i] + "' over it: " + errno_text(err),
+                     "a path that can be replaced");
+  }
+  // 3. Done: the previous versions go.
+  drop_previous();
+  for (const auto& f : files) sync_parent(f.first);
 }
 
 std::string read_file(const std::string& path) {

@@ -9,6 +9,8 @@
 
 #include <string>
 #include <string_view>
+#include <utility>
+#include <vector>
 
 namespace endo {
 
@@ -16,6 +18,21 @@ namespace endo {
 // Throws InputError(path, reason, ...) when the directory does not exist, is
 // not writable, the disk is full, or path names a directory.
 void write_file_atomic(const std::string& path, std::string_view bytes);
+
+// Writes files that belong together (e.g. a report's JSON and HTML) so that a
+// failure leaves all of them as they were, the new versions of none:
+//   1. each is written to its "<path>.tmp.<pid>" and fsynced; any failure
+//      removes every temporary and throws InputError naming that file's path;
+//   2. each existing file is hard-linked (or else copied) to
+//      "<path>.old.<pid>" (its previous version, kept until the end), then each temporary is renamed over its
+//      path in order; a rename that fails puts the files already renamed back
+//      (their previous versions, or removes those that did not exist), removes
+//      the temporaries and throws InputError naming the path;
+//   3. the previous versions are unlinked and the folders fsynced.
+// A reader can see a mix of old and new files only during the renames of step
+// 2 (microseconds), never a half-written file; a process killed there leaves
+// the .old/.tmp files beside them.
+void write_files_atomic(const std::vector<std::pair<std::string, std::string_view>>& files);
 
 // Reads the whole file in binary mode. Throws InputError naming the path when
 // it does not exist, is a directory, or cannot be read.

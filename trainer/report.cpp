@@ -1207,13 +1207,7 @@ std::vector<std::string> write_report(const ReportInput& input, const std::strin
   }
   const std::string json_path = (std::filesystem::path(dir) / "report.json").string();
   const std::string html_path = (std::filesystem::path(dir) / "report.html").string();
-  write_file_atomic(json_path, json);
-  try {
-    write_file_atomic(html_path, html);
-  } catch (...) {
-    std::filesystem::remove(json_path, ec);
-    throw;
-  }
+  write_files_atomic({{json_path, json}, {html_path, html}});  // both new, or both as they were
   return {json_path, html_path};
 }
 

@@ -70,12 +70,14 @@ struct ReportInput {
   std::vector<KeyFrame> key_frames;
 };
 
-// Writes <dir>/report.json and <dir>/report.html, each atomically
-// (write_file_atomic); the folder (and its parents) is created. Both texts are
-// produced before anything is written; when the second file cannot be written
-// the first one just written is removed again, so the folder never holds a
-// report.json without its report.html. Returns {json path, html path}.
-// Throws endo::InputError naming the folder or the file on failure.
+// Writes <dir>/report.json and <dir>/report.html atomically as a pair
+// (write_files_atomic); the folder (and its parents) is created. Both texts are
+// produced before anything is written; when either file cannot be written (a
+// full disk, a file size limit, a folder in the way) neither new file appears
+// and a previous report's pair stays as it was, so the folder never holds a
+// report.json and a report.html of different sessions, nor one without the
+// other. Returns {json path, html path}. Throws endo::InputError naming the
+// folder or the file that failed.
 std::vector<std::string> write_report(const ReportInput& input, const std::string& dir);
 
 std::string report_json(const ReportInput& input);  // the JSON text

@@ -4,7 +4,9 @@
 // files are written atomically; the page stays small for a 10-minute session.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <charconv>
+#include <csignal>
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
@@ -16,6 +18,7 @@
 #include <stdexcept>
 #include <string>
 #include <string_view>
+#include <sys/resource.h>
 #include <unistd.h>
 
 #include <Eigen/Geometry>
@@ -913,7 +916,7 @@ TEST(Report, UnwritableFolderIsAnInputErrorNamingIt) {
   } catch (const InputError& e) {
     EXPECT_EQ(e.where(), dir);
   }
-  // The second file failing removes the first: report.html is a folder here.
+  // The second file failing writes neither: report.html is a folder here.
   const std::string dir2 = root + "/half";
   fs::create_directories(dir2 + "/report.html");
   try {
@@ -926,6 +929,10 @@ TEST(Report, UnwritableFolderIsAnInputErrorNamingIt) {
   std::size_t entries = 0;
   for ([[maybe_unused]] const auto& e : fs::directory_iterator(dir2)) ++entries;
   EXPECT_EQ(entries, 1u);  // only the folder that was in the way
+  // A previous report.json stays as it was when report.html is in the way.
+  write_file_atomic(dir2 + "/report.json", "previous");
+  EXPECT_THROW(write_report(in, dir2), InputError);
+  EXPECT_EQ(read_file(dir2 + "/report.json"), "previous");
   try {
     write_report(in, "");
     FAIL() << "expected InputError";
@@ -933,6 +940,52 @@ TEST(Report, UnwritableFolderIsAnInputErrorNamingIt) {
     EXPECT_NE(std::string(e.what()).find("empty"), std::string::npos);
   }
   fs::remove_all(root);
+}
+
+// A write of report.html that fails half-way (the file size limit, as a full
+// disk would: write() returns EFBIG) leaves the previous report's pair as it
+// was: its report.json is not replaced by the new one, nor removed, and no
+// temporary is left. The message names report.html.
+TEST(Report, FailedHtmlWriteKeepsThePreviousPair) {
+  const Scenario sc = small_scenario();
+  const ReportInput old_in = basic_input(&sc);
+  ReportInput new_in = old_in;
+  new_in.session.id = 99;
+  const std::string dir = temp_dir("pair");
+  write_report(old_in, dir);
+  const std::string old_json = read_file(dir + "/report.json"), old_html = read_file(dir + "/report.html");
+  const std::size_t json_size = report_json(new_in).size(), html_size = report_html(new_in).size();
+  ASSERT_LT(json_size + 4096, html_size) << "the test needs an HTML text larger than the JSON one";
+
+  struct rlimit saved {};
+  ASSERT_EQ(getrlimit(RLIMIT_FSIZE, &saved), 0);
+  void (*saved_handler)(int) = std::signal(SIGXFSZ, SIG_IGN);
+  struct rlimit limit = saved;
+  limit.rlim_cur = static_cast<rlim_t>(json_size + 2048);  // the JSON fits, the HTML does not
+  ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &limit), 0);
+  std::string where, what;
+  try {
+    write_report(new_in, dir);
+  } catch (const InputError& e) {
+    where = e.where();
+    what = e.what();
+  }
+  setrlimit(RLIMIT_FSIZE, &saved);
+  std::signal(SIGXFSZ, saved_handler);
+
+  EXPECT_EQ(where, dir + "/report.html") << what;
+  EXPECT_NE(what.find("write failed"), std::string::npos) << what;
+  EXPECT_EQ(read_file(dir + "/report.json"), old_json);
+  EXPECT_EQ(read_file(dir + "/report.html"), old_html);
+  std::vector<std::string> names;
+  for (const auto& e : fs::directory_iterator(dir)) names.push_back(e.path().filename().string());
+  std::sort(names.begin(), names.end());
+  EXPECT_EQ(names, (std::vector<std::string>{"report.html", "report.json"}));  // no temporary left
+  // And once the limit is gone the new pair replaces the old one.
+  write_report(new_in, dir);
+  EXPECT_EQ(read_file(dir + "/report.json"), report_json(new_in));
+  EXPECT_EQ(read_file(dir + "/report.html"), report_html(new_in));
+  fs::remove_all(dir);
 }
 
 // ---------------------------------------------------------------------------
