@@ -179,6 +179,14 @@ void VisualThread::run() noexcept {
         camera_changed = false;
       } catch (const std::exception& e) {
         error = e.what();
+        // The pending key frames will not come: fail them, do not re-render for them.
+        for (std::int64_t id : key_frames_) {
+          try {
+            if (params_.on_key_frame_failed) params_.on_key_frame_failed(id, error);
+          } catch (...) {  // the sink's own failure: nothing more to tell it
+          }
+        }
+        key_frames_.clear();
       }
     }
     const std::int64_t end = clock.now_ns();

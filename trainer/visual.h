@@ -32,7 +32,10 @@
 // in memory (latest_frame; latest_png encodes it on demand in the caller's
 // thread, once per frame, for streaming), and key frames:
 // send(VisualCommand::key_frame(id)) passes the next frame of each view to
-// on_key_frame(view, id, frame) (called in the visual thread).
+// on_key_frame(view, id, frame) (called in the visual thread). A render or
+// sink error in that tick fails the pending requests instead: each gets
+// on_key_frame_failed(id, error text) once (it may have had some views'
+// frames before the error) and is not retried.
 //
 // The C-arm command, contrast and fluoroscopy time travel in the snapshot
 // (SnapshotExtras); the orbit camera and key-frame requests through the
@@ -100,6 +103,7 @@ struct VisualParams {
   std::string png_dir;                   // non-empty: every frame as numbered PNG files there
   bool keep_latest = true;               // keep each view's latest frame for latest_frame()/latest_png()
   std::function<void(VisualView, std::int64_t id, const render::Frame&)> on_key_frame;
+  std::function<void(std::int64_t id, const std::string& error)> on_key_frame_failed;
 };
 
 struct VisualStats {

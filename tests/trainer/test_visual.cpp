@@ -184,6 +184,65 @@ TEST(VisualThread, RendersOnlyWhenSomethingChanged) {
   std::filesystem::remove_all(dir);
 }
 
+// A tick that fails (here the PNG sink: its folder was removed after the
+// thread was made) fails the key-frame requests pending in it: each gets
+// on_key_frame_failed once with the error (not again in the ticks that retry
+// the frame), none a frame; a later request gets its frame.
+TEST(VisualThread, ARenderErrorFailsThePendingKeyFrames) {
+  World w;
+  VisualParams params = small_params();
+  params.fluoro = false;
+  std::mutex m;
+  std::vector<std::int64_t> keys, failed;
+  std::vector<std::string> errors;
+  params.on_key_frame = [&](VisualView, std::int64_t id, const render::Frame&) {
+    std::lock_guard<std::mutex> lock(m);
+    keys.push_back(id);
+  };
+  params.on_key_frame_failed = [&](std::int64_t id, const std::string& error) {
+    std::lock_guard<std::mutex> lock(m);
+    failed.push_back(id);
+    errors.push_back(error);
+  };
+  const std::string dir = ::testing::TempDir() + "/visual_keyfail_" + std::to_string(getpid());
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  params.png_dir = dir;
+  VisualThread v(w.scene, prototype_like(w.snapshot), params);
+  ASSERT_TRUE(v.start()) << v.error();
+  std::filesystem::remove_all(dir);  // the PNG sink will fail
+  ASSERT_TRUE(v.send(VisualCommand::key_frame(5)));
+  ASSERT_TRUE(v.send(VisualCommand::key_frame(6)));
+  ASSERT_TRUE(wait_for([&] { return v.stats().ticks >= 3; }));  // the requests are pending (nothing to render yet)
+  v.write_snapshot() = w.snapshot;
+  v.publish();
+  ASSERT_TRUE(wait_for([&] { return v.stats().errors >= 1; }));
+  const std::uint64_t t0 = v.stats().ticks;
+  ASSERT_TRUE(wait_for([&] { return v.stats().ticks >= t0 + 10; }));  // (the camera's first frame is retried)
+  {
+    std::lock_guard<std::mutex> lock(m);
+    EXPECT_TRUE(keys.empty());
+    EXPECT_EQ(failed, (std::vector<std::int64_t>{5, 6}));
+    ASSERT_EQ(errors.size(), 2u);
+    EXPECT_NE(errors[0].find(dir + "/view3d_000001.png"), std::string::npos) << errors[0];
+    EXPECT_EQ(errors[1], errors[0]);
+  }
+  // The sink back: the next request is answered with its frame.
+  std::filesystem::create_directories(dir);
+  ASSERT_TRUE(v.send(VisualCommand::key_frame(7)));
+  ASSERT_TRUE(wait_for([&] {
+    std::lock_guard<std::mutex> lock(m);
+    return !keys.empty();
+  }));
+  v.stop();
+  {
+    std::lock_guard<std::mutex> lock(m);
+    EXPECT_EQ(keys, std::vector<std::int64_t>{7});
+    EXPECT_EQ(failed.size(), 2u);
+  }
+  std::filesystem::remove_all(dir);
+}
+
 TEST(VisualThread, NoEglIsAClearErrorAndNoThread) {
   World w;
   VisualParams params = small_params();
