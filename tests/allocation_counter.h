@@ -15,14 +15,17 @@
 
 namespace endo::test_support {
 inline std::atomic<long> heap_allocation_count{0};
+inline std::atomic<long long> heap_allocation_bytes{0};  // bytes asked of operator new, in total
 inline thread_local long heap_allocation_count_this_thread = 0;  // constant-initialised: safe in operator new
 inline long heap_allocations() { return heap_allocation_count.load(std::memory_order_relaxed); }
 inline long heap_allocations_this_thread() { return heap_allocation_count_this_thread; }
+inline long long heap_allocated_bytes() { return heap_allocation_bytes.load(std::memory_order_relaxed); }
 }  // namespace endo::test_support
 
 [[gnu::noinline]] void* operator new(std::size_t n) {
   endo::test_support::heap_allocation_count.fetch_add(1, std::memory_order_relaxed);
   ++endo::test_support::heap_allocation_count_this_thread;
+  endo::test_support::heap_allocation_bytes.fetch_add(static_cast<long long>(n), std::memory_order_relaxed);
   if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
   throw std::bad_alloc();
 }

@@ -10,6 +10,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <cstdio>
 #include <filesystem>
 #include <string>
 #include <thread>
@@ -81,6 +82,40 @@ TEST(SessionAlloc, FastSessionAllocatesNothingWhileRunning) { check(SessionMode:
 
 TEST(SessionAlloc, RealtimeSessionAllocatesNothingWhileRunning) {
   check(SessionMode::Realtime, 0.4, 50, 350, "realtime");
+}
+
+// The memory a session takes grows with what it records, not with its time
+// limit: the same 3 s script under a 6 s and a 600 s limit asks operator new
+// for the same bytes (a reserve for the limit would be 600 000 samples,
+// 57.6 MB), and well under the 3 s stream's own size many times over.
+long long session_bytes(double max_time_s, bool keep_samples) {
+  const ScenarioModel sm = small();
+  ScriptController c(haptics::parse_script("0 0 0 1\n1 25 90 3\n3 50 0 0\n", haptics::DeviceKind::Coaxial2Dof, "s"));
+  SessionConfig cfg;
+  cfg.controller = &c;
+  cfg.max_time_s = max_time_s;
+  cfg.keep_samples = keep_samples;
+  const long long before = endo::test_support::heap_allocated_bytes();
+  const SessionResult r = run_session(sm, cfg);
+  const long long bytes = endo::test_support::heap_allocated_bytes() - before;
+  EXPECT_EQ(r.reason, StopReason::ControllerFinished);
+  EXPECT_EQ(r.steps, 3002);
+  return bytes;
+}
+
+TEST(SessionAlloc, MemoryDoesNotGrowWithTheTimeLimit) {
+  const long long kept6 = session_bytes(6.0, true), kept600 = session_bytes(600.0, true);
+  const long long bare6 = session_bytes(6.0, false), bare600 = session_bytes(600.0, false);
+  EXPECT_EQ(kept600, kept6);
+  EXPECT_EQ(bare600, bare6);
+  const long long stream = 3002LL * static_cast<long long>(sizeof(Sample));
+  std::printf("operator new bytes of a 3 s session: %lld (samples kept), %lld (not kept); the stream %lld\n", kept600,
+              bare600, stream);
+  // State, events, metrics (the over-aligned ring comes from the aligned
+  // operator new, which allocation_counter.h does not count).
+  EXPECT_LT(bare600, 2LL << 20) << "state, events and metrics only";
+  EXPECT_LT(kept600 - bare600, 3 * stream) << "the kept samples: a growing vector";
+  EXPECT_GT(kept600 - bare600, stream);
 }
 
 // The per-thread count sees this thread's operator new and not another's.
