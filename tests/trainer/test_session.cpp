@@ -547,6 +547,11 @@ TEST(Session, StalledRecorderOverflowsTheRingAndFailsTheSessionAtZeroForce) {
   EXPECT_EQ(info.message, r.message);
   EXPECT_FALSE(info.has_final_digest);
   EXPECT_EQ(info.samples, r.steps);
+  // The events stored are those of the recorded samples (none of the dropped one).
+  const std::vector<Sample> stored = db.load_samples(r.session_id);
+  ASSERT_EQ(stored.size(), static_cast<std::size_t>(r.steps));
+  expect_events_equal(db.load_events(r.session_id), detect_events(stored, session_metric_params(sm, 0)));
+  expect_events_equal(r.events, detect_events(stored, session_metric_params(sm, 0)));
   // Zero force from the overflow on (force safety's slew brings the last
   // command to zero within 5 steps: 0.5 N at 100 N/s), on every tick of the
   // stall, and at the end.
