@@ -209,9 +209,10 @@ struct SessionConfig {
   // Off: only the database holds the stream (e.g. `endotrainer run`, whose
   // report loads it from there); the metrics and events do not need it.
   bool keep_samples = true;
-  // Records the ring may hold before a realtime session fails with a ring
-  // overflow, in [1, kSessionRingCapacity]; 0: kSessionRingCapacity. (A
-  // smaller ring fails sooner when the session thread stalls.)
+  // Records the ring may hold, in [1, kSessionRingCapacity]; 0:
+  // kSessionRingCapacity. Realtime: one more ends the session with a ring
+  // overflow (a smaller ring fails sooner when the session thread stalls);
+  // fast: the haptic thread waits for room.
   std::size_t ring_capacity = 0;
 
   haptics::LoopConfig loop;                  // realtime mode (rate_hz is set to 1/dt)
