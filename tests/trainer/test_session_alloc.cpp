@@ -111,9 +111,10 @@ TEST(SessionAlloc, MemoryDoesNotGrowWithTheTimeLimit) {
   const long long stream = 3002LL * static_cast<long long>(sizeof(Sample));
   std::printf("operator new bytes of a 3 s session: %lld (samples kept), %lld (not kept); the stream %lld\n", kept600,
               bare600, stream);
-  // State, events, metrics (the over-aligned ring comes from the aligned
-  // operator new, which allocation_counter.h does not count).
-  EXPECT_LT(bare600, 2LL << 20) << "state, events and metrics only";
+  // The ring (its records), and 1 MB for the state, the events and the metrics.
+  const long long ring = static_cast<long long>(kSessionRingCapacity * sizeof(StepRecord));
+  EXPECT_GT(bare600, ring);
+  EXPECT_LT(bare600, ring + (1LL << 20)) << "the ring, state, events and metrics only";
   EXPECT_LT(kept600 - bare600, 3 * stream) << "the kept samples: a growing vector";
   EXPECT_GT(kept600 - bare600, stream);
 }
