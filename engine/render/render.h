@@ -164,10 +164,22 @@ struct RenderSnapshot {
 struct Scene {
   anatomy::TriangleMesh lumen;          // m, LPS, closed, outward normals
   std::vector<Vec3> lumen_normals;      // angle-weighted vertex normals
+  // The 3D view's level of detail for a far camera (render.h, "3D view"): the
+  // lumen decimated (quadric edge collapse) to a third of its facets, and its
+  // mean edge length; empty (and 0) for a lumen of fewer than kLodMinFacets.
+  anatomy::TriangleMesh lumen_lod;
+  double lumen_lod_edge_m = 0.0;
   anatomy::Volume ct;                   // HU with the lumen set to blood; may be empty
   anatomy::GradingWeights weights;
   std::shared_ptr<const anatomy::CenterlineLookup> lookup;  // nullptr: no grading colours
 };
+
+inline constexpr std::size_t kLodMinFacets = 20000;
+
+// The CT with the voxels of `lumen_mask` (same size, or empty: none) set to
+// `blood_hu`, for the fluoroscopy background. Throws endo::InputError for a
+// volume whose voxel count is not its geometry's or a mask of another size.
+anatomy::Volume blood_filled_ct(anatomy::Volume ct, const anatomy::Mask& lumen_mask, double blood_hu = 40.0);
 
 // Builds the scene. `lumen_mask` (same geometry as `ct`, or empty) marks the
 // voxels whose HU are replaced by `blood_hu` for the fluoroscopy background.
@@ -231,6 +243,10 @@ struct View3dSettings {
   double force_arrow_m_per_n = 0.02;
   double contact_radius_m = 1.0e-3;
   double grade_halo_m = 4.0e-3;     // wall vertices within r_p + this of a wire node show its grade
+  // Level of detail: the lumen is drawn from Scene::lumen_lod when its mean edge,
+  // seen at the orbit distance, spans at most this many pixels (0: always the
+  // full lumen).
+  double lod_max_edge_px = 4.0;
   bool hud = true;
   int hud_scale = 0;
 };
@@ -260,6 +276,13 @@ class Renderer {
   // An asynchronous background (background_async) was requested and is not
   // shown yet; ready: it is computed, and the next render_fluoro shows it.
   bool background_pending() const;
+  // Replaces the fluoroscopy's CT volume (HU, the lumen already blood:
+  // blood_filled_ct); the background is recomputed for the next frame (with
+  // background_async the current one shows until it is ready). Throws
+  // InputError for a null or inconsistent volume.
+  void set_ct(std::shared_ptr<const anatomy::Volume> ct);
+  // Whether the last render_3d drew the lumen from Scene::lumen_lod.
+  bool last_3d_used_lod() const;
   bool background_ready() const;
   std::vector<float> vessel_thickness(const RenderSnapshot& snapshot);
   // The lumen vertex normals the 3D view lights the snapshot's deformed wall

@@ -471,6 +471,15 @@ struct Renderer::Impl {
   GlContext context;
   GLuint thickness_prog = 0, wire_prog = 0, composite_prog = 0, lit_prog = 0;
   GLuint lumen_vao = 0, lumen_pos = 0, lumen_normal = 0, lumen_color = 0, lumen_index = 0;
+  // The level of detail (Scene::lumen_lod): each coarse vertex follows its nearest
+  // lumen vertex (lod_source): rest position + that vertex's displacement, its
+  // (deformed) normal and its colour. lod_users: CSR, lumen vertex → coarse vertices.
+  GLuint lod_vao = 0, lod_pos = 0, lod_normal = 0, lod_color = 0, lod_index = 0;
+  std::vector<int> lod_source, lod_users_begin, lod_users;
+  std::vector<float> lod_rest, lod_positions, lod_normals, lod_colors;
+  std::vector<int> lod_changed;  // scratch
+  bool last_3d_coarse = false;
+  std::shared_ptr<const anatomy::Volume> ct;  // the fluoroscopy background volume (set_ct replaces it)
   GLuint wire_vao = 0, wire_vbo = 0, lit_vao = 0, lit_vbo = 0, empty_vao = 0;
   GLuint background_tex = 0;
   Target thickness_rt, wire_rt, fluoro_rt, view_rt;
@@ -507,7 +516,30 @@ struct Renderer::Impl {
   };
   std::unique_ptr<BackgroundJob> job;  // the asynchronous background being computed
 
-  Impl(std::shared_ptr<const Scene> s, const ContextParams& cp) : scene(std::move(s)), context(cp) {}
+  Impl(std::shared_ptr<const Scene> s, const ContextParams& cp)
+      : scene(std::move(s)), context(cp), ct(scene, &scene->ct) {}
+
+  bool has_lod() const { return lod_vao != 0; }
+
+  // The coarse vertices following the listed lumen vertices, updated from `src`
+  // (stride floats per vertex; positions: rest + the lumen vertex's displacement).
+  void follow(const std::vector<int>& full, bool position, const std::vector<float>& src, std::vector<float>& dst,
+              int stride, GLuint buffer) {
+    if (!has_lod() || full.empty()) return;
+    lod_changed.clear();
+    for (int v : full) {
+      const std::size_t vi = static_cast<std::size_t>(v);
+      for (int e = lod_users_begin[vi]; e < lod_users_begin[vi + 1]; ++e) {
+        const int c = lod_users[static_cast<std::size_t>(e)];
+        const std::size_t ci = static_cast<std::size_t>(c), st = static_cast<std::size_t>(stride);
+        for (std::size_t k = 0; k < st; ++k)
+          dst[st * ci + k] = position ? lod_rest[3 * ci + k] + (positions[3 * vi + k] - base_positions[3 * vi + k])
+                                      : src[st * vi + k];
+        lod_changed.push_back(c);
+      }
+    }
+    upload_runs(buffer, dst, stride, lod_changed);
+  }
   ~Impl() { stop_job(); }
 
   // Deformed wall (render.h): the snapshot's displacements (duplicates summed)
@@ -574,6 +606,8 @@ struct Renderer::Impl {
     for (int v : renormalled) dirty.extend(position(v).cast<double>());
     upload_runs(lumen_pos, positions, 3, changed);
     upload_runs(lumen_normal, normals, 3, normal_changed);
+    follow(changed, true, positions, lod_positions, 3, lod_pos);
+    follow(normal_changed, false, normals, lod_normals, 3, lod_normal);
     for (int v : changed) mark[static_cast<std::size_t>(v)] &= static_cast<std::uint8_t>(~kPositionChanged);
     for (int v : normal_changed) mark[static_cast<std::size_t>(v)] &= static_cast<std::uint8_t>(~kNormalChanged);
     for (int v : displaced) mark[static_cast<std::size_t>(v)] &= static_cast<std::uint8_t>(~kDisplaced);
@@ -628,6 +662,8 @@ struct Renderer::Impl {
   void tint_wall(const std::vector<Vec3>& nodes, const std::vector<std::array<float, 3>>& node_colors,
                  const std::vector<double>& node_halo, bool graded) {
     int lo = static_cast<int>(halo_distance.size()), hi = -1;
+    std::vector<int>& recoloured = changed;  // scratch (upload_wall is done with it)
+    recoloured = tinted;
     for (int v : tinted) {
       const std::size_t i = static_cast<std::size_t>(v);
       for (std::size_t k = 0; k < 3; ++k) colors[4 * i + k] = kWallColor[k];
@@ -662,7 +698,10 @@ struct Renderer::Impl {
                 if (!(d2 < halo2)) continue;
                 const float d = static_cast<float>(std::sqrt(d2));
                 if (!(d < halo_distance[vi])) continue;
-                if (halo_distance[vi] == std::numeric_limits<float>::infinity()) tinted.push_back(v);
+                if (halo_distance[vi] == std::numeric_limits<float>::infinity()) {
+                  tinted.push_back(v);
+                  recoloured.push_back(v);
+                }
                 halo_distance[vi] = d;
                 const float q = d / static_cast<float>(halo), w = 1.0f - q * q;  // fade to the wall colour
                 for (std::size_t q = 0; q < 3; ++q) colors[4 * vi + q] = kWallColor[q] + (node_colors[n][q] - kWallColor[q]) * w;
@@ -675,6 +714,7 @@ struct Renderer::Impl {
     if (hi >= lo)
       glNamedBufferSubData(lumen_color, static_cast<GLintptr>(lo) * 16, static_cast<GLsizeiptr>(hi - lo + 1) * 16,
                            colors.data() + 4 * static_cast<std::size_t>(lo));
+    follow(recoloured, false, colors, lod_colors, 4, lod_color);
   }
 
   // The background L_ct for (carm, mu). Synchronous: computed now if the cache
@@ -691,7 +731,7 @@ struct Renderer::Impl {
     }
     if (!async) {
       stop_job();
-      install_background(carm, mu, ct_line_integrals(scene->ct, carm, mu));
+      install_background(carm, mu, ct_line_integrals(*ct, carm, mu));
       return;
     }
     if (job) {
@@ -711,8 +751,7 @@ struct Renderer::Impl {
     job->carm = carm;
     job->mu = mu;
     BackgroundJob* j = job.get();
-    const anatomy::Volume* ct = &scene->ct;
-    job->thread = std::thread([j, ct] {
+    job->thread = std::thread([j, ct = ct] {  // the job keeps its volume alive
       setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), 10);  // per-thread nice (setpriority(2))
       j->result = ct_line_integrals(*ct, j->carm, j->mu, &j->cancel);
       j->done.store(true, std::memory_order_release);
@@ -951,6 +990,78 @@ Renderer::Renderer(std::shared_ptr<const Scene> scene, const ContextParams& cont
   }
   glVertexArrayElementBuffer(m.lumen_vao, m.lumen_index);
 
+  if (!sc.lumen_lod.facets.empty()) {
+    // Each coarse vertex follows its nearest lumen vertex (the grid's cells around it,
+    // widening until one holds a vertex).
+    const auto& lod = sc.lumen_lod;
+    const std::size_t nc = lod.vertices.size();
+    m.lod_source.resize(nc);
+    for (std::size_t c = 0; c < nc; ++c) {
+      const Vec3& p = lod.vertices[c];
+      const auto cc = m.grid.cell_of(p);
+      int best = -1;
+      double best_d2 = std::numeric_limits<double>::infinity();
+      for (int ring = 2; best < 0; ++ring) {  // ±2 cells: exact, as the lumen vertices lie within a cell of the coarse surface
+        for (int k = std::max(0, cc[2] - ring); k <= std::min(m.grid.dims[2] - 1, cc[2] + ring); ++k)
+          for (int j = std::max(0, cc[1] - ring); j <= std::min(m.grid.dims[1] - 1, cc[1] + ring); ++j)
+            for (int i = std::max(0, cc[0] - ring); i <= std::min(m.grid.dims[0] - 1, cc[0] + ring); ++i) {
+              const int cell = m.grid.index(i, j, k);
+              for (int e = m.grid.begin[static_cast<std::size_t>(cell)]; e < m.grid.begin[static_cast<std::size_t>(cell) + 1]; ++e) {
+                const int v = m.grid.ids[static_cast<std::size_t>(e)];
+                const double d2 = (sc.lumen.vertices[static_cast<std::size_t>(v)] - p).squaredNorm();
+                if (d2 < best_d2) {
+                  best_d2 = d2;
+                  best = v;
+                }
+              }
+            }
+        if (ring > std::max({m.grid.dims[0], m.grid.dims[1], m.grid.dims[2]})) break;
+      }
+      m.lod_source[c] = std::max(best, 0);
+    }
+    m.lod_users_begin.assign(nv + 1, 0);
+    for (int v : m.lod_source) ++m.lod_users_begin[static_cast<std::size_t>(v) + 1];
+    for (std::size_t i = 1; i <= nv; ++i) m.lod_users_begin[i] += m.lod_users_begin[i - 1];
+    m.lod_users.resize(nc);
+    std::vector<int> fill(m.lod_users_begin.begin(), m.lod_users_begin.end() - 1);
+    for (std::size_t c = 0; c < nc; ++c)
+      m.lod_users[static_cast<std::size_t>(fill[static_cast<std::size_t>(m.lod_source[c])]++)] = static_cast<int>(c);
+    m.lod_rest.resize(3 * nc);
+    m.lod_normals.resize(3 * nc);
+    m.lod_colors.resize(4 * nc);
+    for (std::size_t c = 0; c < nc; ++c) {
+      const std::size_t v = static_cast<std::size_t>(m.lod_source[c]);
+      for (std::size_t k = 0; k < 3; ++k) {
+        m.lod_rest[3 * c + k] = static_cast<float>(lod.vertices[c][static_cast<int>(k)]);
+        m.lod_normals[3 * c + k] = normals[3 * v + k];
+      }
+      for (std::size_t k = 0; k < 4; ++k) m.lod_colors[4 * c + k] = colors[4 * v + k];
+    }
+    m.lod_positions = m.lod_rest;
+    std::vector<std::uint32_t> lod_indices;
+    lod_indices.reserve(lod.facets.size() * 3);
+    for (const auto& f : lod.facets)
+      for (int v : f) lod_indices.push_back(static_cast<std::uint32_t>(v));
+    glCreateBuffers(1, &m.lod_pos);
+    glNamedBufferData(m.lod_pos, static_cast<GLsizeiptr>(m.lod_positions.size() * 4), m.lod_positions.data(), GL_DYNAMIC_DRAW);
+    glCreateBuffers(1, &m.lod_normal);
+    glNamedBufferData(m.lod_normal, static_cast<GLsizeiptr>(m.lod_normals.size() * 4), m.lod_normals.data(), GL_DYNAMIC_DRAW);
+    glCreateBuffers(1, &m.lod_color);
+    glNamedBufferData(m.lod_color, static_cast<GLsizeiptr>(m.lod_colors.size() * 4), m.lod_colors.data(), GL_DYNAMIC_DRAW);
+    glCreateBuffers(1, &m.lod_index);
+    glNamedBufferData(m.lod_index, static_cast<GLsizeiptr>(lod_indices.size() * 4), lod_indices.data(), GL_STATIC_DRAW);
+    glCreateVertexArrays(1, &m.lod_vao);
+    glVertexArrayVertexBuffer(m.lod_vao, 0, m.lod_pos, 0, 12);
+    glVertexArrayVertexBuffer(m.lod_vao, 1, m.lod_normal, 0, 12);
+    glVertexArrayVertexBuffer(m.lod_vao, 2, m.lod_color, 0, 16);
+    for (GLuint a = 0; a < 3; ++a) {
+      glEnableVertexArrayAttrib(m.lod_vao, a);
+      glVertexArrayAttribFormat(m.lod_vao, a, a == 2 ? 4 : 3, GL_FLOAT, GL_FALSE, 0);
+      glVertexArrayAttribBinding(m.lod_vao, a, a);
+    }
+    glVertexArrayElementBuffer(m.lod_vao, m.lod_index);
+  }
+
   glCreateBuffers(1, &m.wire_vbo);
   glCreateVertexArrays(1, &m.wire_vao);
   glVertexArrayVertexBuffer(m.wire_vao, 0, m.wire_vbo, 0, 20);
@@ -984,9 +1095,11 @@ Renderer::~Renderer() {
     return;
   }
   for (GLuint p : {m.thickness_prog, m.wire_prog, m.composite_prog, m.lit_prog}) glDeleteProgram(p);
-  for (GLuint b : {m.lumen_pos, m.lumen_normal, m.lumen_color, m.lumen_index, m.wire_vbo, m.lit_vbo})
-    glDeleteBuffers(1, &b);
-  for (GLuint a : {m.lumen_vao, m.wire_vao, m.lit_vao, m.empty_vao}) glDeleteVertexArrays(1, &a);
+  for (GLuint b : {m.lumen_pos, m.lumen_normal, m.lumen_color, m.lumen_index, m.wire_vbo, m.lit_vbo, m.lod_pos,
+                   m.lod_normal, m.lod_color, m.lod_index})
+    if (b) glDeleteBuffers(1, &b);
+  for (GLuint a : {m.lumen_vao, m.wire_vao, m.lit_vao, m.empty_vao, m.lod_vao})
+    if (a) glDeleteVertexArrays(1, &a);
   if (m.background_tex) glDeleteTextures(1, &m.background_tex);
   m.thickness_rt.release();
   m.wire_rt.release();
@@ -995,6 +1108,20 @@ Renderer::~Renderer() {
 }
 
 bool Renderer::background_pending() const { return impl_->background_pending(); }
+
+void Renderer::set_ct(std::shared_ptr<const anatomy::Volume> ct) {
+  if (!ct) throw InputError("Renderer::set_ct", "a null volume", "a CT volume (blood_filled_ct)");
+  if (ct->voxels.size() != ct->geometry.voxel_count())
+    throw InputError("Renderer::set_ct", std::to_string(ct->voxels.size()) + " voxels",
+                     std::to_string(ct->geometry.voxel_count()) + " (the geometry's size)");
+  Impl& m = *impl_;
+  m.context.make_current();
+  m.stop_job();
+  m.ct = std::move(ct);
+  m.have_background = false;  // recomputed for the next frame (asynchronously: the old one shows meanwhile)
+}
+
+bool Renderer::last_3d_used_lod() const { return impl_->last_3d_coarse; }
 bool Renderer::background_ready() const { return impl_->background_ready(); }
 
 std::string Renderer::gl_renderer() const { return impl_->context.renderer(); }
@@ -1171,11 +1298,18 @@ Frame Renderer::render_3d(const RenderSnapshot& s, const OrbitCamera& cam, const
   glDepthMask(GL_FALSE);
   glEnable(GL_CULL_FACE);
   glUniform1f(uniform(m.lit_prog, "alpha_scale"), static_cast<float>(std::clamp(vs.vessel_alpha, 0.0, 1.0)));
-  glBindVertexArray(m.lumen_vao);
+  // Level of detail: the coarse lumen when its mean edge spans at most
+  // lod_max_edge_px pixels at the orbit distance (f = height / (2 tan(fov/2)) px per
+  // unit of depth).
+  const double px_per_m = 0.5 * cam.height / std::tan(0.5 * cam.fov_y_rad) / cam.distance_m;
+  const bool coarse = m.has_lod() && vs.lod_max_edge_px > 0 && sc.lumen_lod_edge_m * px_per_m <= vs.lod_max_edge_px;
+  glBindVertexArray(coarse ? m.lod_vao : m.lumen_vao);
+  const std::size_t facets = coarse ? sc.lumen_lod.facets.size() : sc.lumen.facets.size();
   for (GLenum cull : {GL_FRONT, GL_BACK}) {
     glCullFace(cull);
-    glDrawElements(GL_TRIANGLES, static_cast<GLsizei>(sc.lumen.facets.size() * 3), GL_UNSIGNED_INT, nullptr);
+    glDrawElements(GL_TRIANGLES, static_cast<GLsizei>(facets * 3), GL_UNSIGNED_INT, nullptr);
   }
+  m.last_3d_coarse = coarse;
   glDisable(GL_CULL_FACE);
   glDepthMask(GL_TRUE);
   glDisable(GL_BLEND);

@@ -6,6 +6,7 @@
 
 #include <Eigen/LU>
 
+#include "engine/anatomy/surface_ops.h"
 #include "engine/error.h"
 #include "engine/render/render.h"
 
@@ -25,15 +26,7 @@ Scene make_scene(anatomy::TriangleMesh lumen, anatomy::Volume ct, const anatomy:
       if (v < 0 || v >= n)
         throw InputError("Scene.lumen.facets[" + std::to_string(f) + "]", "vertex index " + std::to_string(v),
                          "an index in [0, " + std::to_string(n) + ")");
-  if (ct.voxels.size() != ct.geometry.voxel_count())
-    throw InputError("Scene.ct", std::to_string(ct.voxels.size()) + " voxels",
-                     std::to_string(ct.geometry.voxel_count()) + " (the geometry's size)");
-  if (!lumen_mask.voxels.empty()) {
-    if (lumen_mask.geometry.size != ct.geometry.size || lumen_mask.voxels.size() != ct.voxels.size())
-      throw InputError("Scene.lumen_mask", "a mask whose size differs from the CT's", "the CT volume's geometry");
-    for (std::size_t i = 0; i < ct.voxels.size(); ++i)
-      if (lumen_mask.voxels[i]) ct.voxels[i] = static_cast<float>(blood_hu);
-  }
+  ct = blood_filled_ct(std::move(ct), lumen_mask, blood_hu);
   Scene scene;
   scene.lumen_normals = anatomy::vertex_normals(lumen);
   scene.weights = weights;
@@ -43,9 +36,34 @@ Scene make_scene(anatomy::TriangleMesh lumen, anatomy::Volume ct, const anatomy:
     anatomy::validate_grading_weights(weights, centerline);
     scene.lookup = std::make_shared<anatomy::CenterlineLookup>(centerline);
   }
+  if (lumen.facets.size() >= kLodMinFacets) {
+    // Quadric edge collapse (Garland & Heckbert 1997) to a third of the facets.
+    scene.lumen_lod = lumen;
+    anatomy::decimate(scene.lumen_lod, static_cast<int>(lumen.facets.size() / 3));
+    double sum = 0.0;
+    for (const auto& f : scene.lumen_lod.facets)
+      for (int k = 0; k < 3; ++k)
+        sum += (scene.lumen_lod.vertices[static_cast<std::size_t>(f[static_cast<std::size_t>(k)])] -
+                scene.lumen_lod.vertices[static_cast<std::size_t>(f[static_cast<std::size_t>((k + 1) % 3)])])
+                   .norm();
+    scene.lumen_lod_edge_m = scene.lumen_lod.facets.empty() ? 0.0 : sum / (3.0 * scene.lumen_lod.facets.size());
+  }
   scene.lumen = std::move(lumen);
   scene.ct = std::move(ct);
   return scene;
+}
+
+anatomy::Volume blood_filled_ct(anatomy::Volume ct, const anatomy::Mask& lumen_mask, double blood_hu) {
+  if (ct.voxels.size() != ct.geometry.voxel_count())
+    throw InputError("Scene.ct", std::to_string(ct.voxels.size()) + " voxels",
+                     std::to_string(ct.geometry.voxel_count()) + " (the geometry's size)");
+  if (!lumen_mask.voxels.empty()) {
+    if (lumen_mask.geometry.size != ct.geometry.size || lumen_mask.voxels.size() != ct.voxels.size())
+      throw InputError("Scene.lumen_mask", "a mask whose size differs from the CT's", "the CT volume's geometry");
+    for (std::size_t i = 0; i < ct.voxels.size(); ++i)
+      if (lumen_mask.voxels[i]) ct.voxels[i] = static_cast<float>(blood_hu);
+  }
+  return ct;
 }
 
 std::vector<float> ct_line_integrals(const anatomy::Volume& ct, const CArm& carm, double mu_water_per_m,

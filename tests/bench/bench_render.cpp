@@ -103,6 +103,9 @@ World& world() {
     PngSequenceSink fluoro(dir, "bench_fluoro_"), view(dir, "bench_3d_");
     fluoro.write(w->renderer->render_fluoro(s, FluoroSettings{}));
     view.write(w->renderer->render_3d(s, w->camera, View3dSettings{}));
+    View3dSettings full;
+    full.lod_max_edge_px = 0;  // the same frame from the full lumen (bench_3d_000002.png)
+    view.write(w->renderer->render_3d(s, w->camera, full));
     // Small frames for docs/images: the wire drifting off the centerline into the
     // warning and dangerous zones near its tip, with contrast on and off.
     RenderSnapshot d = s;
@@ -213,6 +216,7 @@ void BM_View3d1024x768(benchmark::State& state) {
   state.counters["cpu_ms_per_frame"] = 1e3 * (process_cpu_s() - cpu0) / static_cast<double>(state.iterations());
   state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
   state.counters["facets"] = static_cast<double>(w.ps.scene->lumen.facets.size());
+  state.counters["lod_facets"] = w.renderer->last_3d_used_lod() ? static_cast<double>(w.ps.scene->lumen_lod.facets.size()) : 0.0;
 }
 
 void BM_EncodePng1024x768(benchmark::State& state) {
