@@ -552,6 +552,29 @@ void print_metrics(const endo::trainer::Metrics& m) {
     std::printf("  %-26s %s\n", mi.name, value_text(m.*(mi.member), mi.to_si).c_str());
 }
 
+// <out>/run_timing.json: how the run kept time (real-time factor, the 1 kHz
+// loop's overruns and late steps in realtime mode, the visual thread's frames
+// and fps with --render). Written atomically next to the report.
+std::string write_run_timing(const std::string& out_dir, const endo::trainer::SessionResult& r,
+                             endo::trainer::SessionMode mode, const endo::trainer::VisualStats* visual) {
+  char buf[1024];
+  const double factor = r.wall_s > 0 ? r.sim_time_s / r.wall_s : 0.0;
+  std::snprintf(buf, sizeof buf,
+                "{\n  \"mode\": \"%s\",\n  \"steps\": %lld,\n  \"sim_time_s\": %.6f,\n  \"wall_s\": %.6f,\n"
+                "  \"real_time_factor\": %.4f,\n  \"haptic_loop\": {\"overruns\": %llu, \"late_steps\": %llu, "
+                "\"skipped_periods\": %llu, \"period_error_us_p99\": %.1f, \"period_error_us_max\": %.1f, "
+                "\"step_us_p50\": %.1f, \"step_us_p99\": %.1f},\n",
+                endo::trainer::session_mode_name(mode), static_cast<long long>(r.steps), r.sim_time_s, r.wall_s, factor,
+                static_cast<unsigned long long>(r.loop.overruns), static_cast<unsigned long long>(r.loop.late),
+                static_cast<unsigned long long>(r.loop.skipped_periods), 1e-3 * r.loop.period_error.p99_ns,
+                1e-3 * r.loop.period_error.max_ns, 1e-3 * r.loop.compute.p50_ns, 1e-3 * r.loop.compute.p99_ns);
+  const std::string text =
+      buf + std::string("  \"render\": ") + (visual ? endo::trainer::visual_stats_json(*visual) : "null") + "\n}\n";
+  const std::string path = (std::filesystem::path(out_dir) / "run_timing.json").string();
+  endo::write_file_atomic(path, text);
+  return path;
+}
+
 int run_command(const std::vector<std::string>& args) {
   using namespace endo::trainer;
   std::string scenario_path, script_path, db_path = "out/sessions.sqlite", trainee, cache_dir = "out/cache";
@@ -677,6 +700,9 @@ int run_command(const std::vector<std::string>& args) {
     vp.height = 480;
     vp.cpu = 0;  // off the haptic loop's CPU (LoopConfig::cpu = 1)
     vp.png_dir = frames_dir;
+    // The fluoroscopy's CT background, built on the visual thread's worker
+    // (the bake cache keeps no volume): the frames show it once it is ready.
+    vp.background_ct = [source = scenario.anatomy] { return scenario_background_ct(source); };
     visual = std::make_unique<VisualThread>(std::make_shared<const endo::render::Scene>(make_model_scene(*sm.model)),
                                             prototype, vp);
     if (visual->start()) {
@@ -695,15 +721,13 @@ int run_command(const std::vector<std::string>& args) {
   const SessionResult r = run_session(sm, cfg);
   printer.done();
   std::vector<KeyFrame> key_frames;
+  std::optional<VisualStats> visual_stats;
   if (visual) {
     // Let the visual thread draw the last published state before stopping it.
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
     visual->stop();
-    const VisualStats vs = visual->stats();
-    std::fprintf(stderr, "render: %llu frames rendered, %llu ticks skipped, %llu late, %llu errors%s%s\n",
-                 static_cast<unsigned long long>(vs.frames_rendered), static_cast<unsigned long long>(vs.frames_skipped),
-                 static_cast<unsigned long long>(vs.late_ticks), static_cast<unsigned long long>(vs.errors),
-                 vs.last_error.empty() ? "" : ": ", vs.last_error.c_str());
+    visual_stats = visual->stats();
+    std::fprintf(stderr, "render: %s\n", visual_stats_text(*visual_stats).c_str());
     for (VisualView view : {VisualView::Fluoro, VisualView::View3d}) {
       const auto png = visual->latest_png(view);
       if (!png) continue;
@@ -744,7 +768,8 @@ int run_command(const std::vector<std::string>& args) {
   report.centerline = &sm.bake.model->centerline;
   report.lumen = &sm.bake.model->lumen;
   report.key_frames = std::move(key_frames);
-  const std::vector<std::string> files = write_report(report, out_dir);
+  std::vector<std::string> files = write_report(report, out_dir);
+  files.push_back(write_run_timing(out_dir, r, cfg.mode, visual_stats ? &*visual_stats : nullptr));
   std::printf("report: %s\n", files.size() > 1 ? files[1].c_str() : out_dir.c_str());
   for (const std::string& f : files) std::printf("  %s\n", f.c_str());
   if (r.status != SessionStatus::Complete) return kIncomplete;
@@ -919,6 +944,10 @@ int report_command(const std::vector<std::string>& args) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // Mesa's llvmpipe reads LP_NUM_THREADS when it loads: one rasteriser thread
+  // keeps the haptic core free (render.h). Set here, before any thread exists
+  // (setenv is not thread-safe); the user's own setting wins.
+  endo::render::set_llvmpipe_threads_env(1);
   std::vector<std::string> args(argv + 1, argv + argc);
   try {
     if (args.empty()) {

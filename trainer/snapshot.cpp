@@ -3,6 +3,9 @@
 #include <algorithm>
 #include <cstddef>
 
+#include "engine/anatomy/phantom.h"
+#include "engine/anatomy/segmentation.h"
+#include "engine/anatomy/volume_io.h"
 #include "engine/error.h"
 #include "engine/guidewire/rod.h"
 
@@ -73,6 +76,29 @@ render::Scene make_model_scene(const Model& model, anatomy::Volume ct, const ana
   if (!model.anatomy) throw InputError("make_model_scene", "a Model without anatomy", "a Model from make_model");
   const anatomy::AnatomyModel& a = *model.anatomy;
   return render::make_scene(a.lumen, std::move(ct), lumen_mask, a.centerline, a.grading);
+}
+
+anatomy::Volume scenario_background_ct(const anatomy::AnatomySource& source, double blood_hu) {
+  switch (source.kind) {
+    case anatomy::AnatomySourceKind::Phantom: {
+      anatomy::PhantomParams p = source.phantom;
+      p.supersampling = 1;
+      p.threads = 1;
+      anatomy::Phantom ph = anatomy::make_phantom(p);
+      return render::blood_filled_ct(std::move(ph.volume), ph.truth_mask, blood_hu);
+    }
+    case anatomy::AnatomySourceKind::Volume: {
+      anatomy::Volume ct = anatomy::read_volume(source.path);
+      anatomy::SegmentationParams sp;  // as bake_anatomy's "segmentation" stage
+      sp.seeds = source.seeds;
+      sp.lower_hu = static_cast<float>(source.window_lower_hu);
+      sp.upper_hu = static_cast<float>(source.window_upper_hu);
+      const anatomy::Mask lumen = anatomy::segment_region_growing(ct, sp);
+      return render::blood_filled_ct(std::move(ct), lumen, blood_hu);
+    }
+    case anatomy::AnatomySourceKind::Surface: break;
+  }
+  return {};
 }
 
 }  // namespace endo::trainer

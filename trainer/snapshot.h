@@ -32,6 +32,7 @@
 
 #include <Eigen/Core>
 
+#include "engine/anatomy/bake.h"
 #include "engine/anatomy/image.h"
 #include "engine/model.h"
 #include "engine/render/render.h"
@@ -63,5 +64,22 @@ void fill_render_snapshot(const Model& model, const State& state, const Output& 
 // weights, with an optional CT volume and lumen mask for the fluoroscopy
 // background (empty: no background). Throws what render::make_scene throws.
 render::Scene make_model_scene(const Model& model, anatomy::Volume ct = {}, const anatomy::Mask& lumen_mask = {});
+
+// The fluoroscopy background of an anatomy source (render::blood_filled_ct: HU,
+// the lumen voxels set to blood, so the CTA's own contrast does not show):
+//   Phantom  the scenario's phantom regenerated from its spec (make_phantom is
+//            deterministic: the same tissues, bone and noise as the bake's) with
+//            supersampling 1 (each voxel its centre's tissue, so no partial-volume
+//            rim of lumen contrast survives outside the truth mask) and one thread
+//            (it runs on the visual thread's worker); the truth mask is the lumen.
+//   Volume   the scenario's CT file read again and segmented with its seeds and
+//            window exactly as the bake does (seeded region growing); that mask is
+//            the lumen. The whole volume is kept (the bake crops to the vessels).
+//   Surface  no CT: an empty volume (the fluoroscopy then has no background, see
+//            render.h "no background").
+// The bake cache keeps no volume (it would add ~15 MB per entry), so this is
+// recomputed per session, off the haptic thread (VisualParams::background_ct).
+// Throws what make_phantom, read_volume and segment_region_growing throw.
+anatomy::Volume scenario_background_ct(const anatomy::AnatomySource& source, double blood_hu = 40.0);
 
 }  // namespace endo::trainer

@@ -3,7 +3,11 @@
 #include <pthread.h>
 #include <sched.h>
 #include <sys/prctl.h>
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
 
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -18,6 +22,56 @@
 namespace endo::trainer {
 
 const char* visual_view_name(VisualView view) { return view == VisualView::Fluoro ? "fluoro" : "view3d"; }
+
+namespace {
+double visual_fps(const VisualStats& s) { return s.seconds > 0 ? static_cast<double>(s.frames_rendered) / s.seconds : 0.0; }
+}  // namespace
+
+std::string visual_stats_text(const VisualStats& s) {
+  char buf[512];
+  std::snprintf(buf, sizeof buf,
+                "%llu frames in %.1f s (%.1f fps), render p50 %.1f ms p99 %.1f ms per tick, %llu ticks late, %llu skipped, "
+                "%llu errors; background CT %s",
+                static_cast<unsigned long long>(s.frames_rendered), s.seconds, visual_fps(s), 1e-6 * s.render.p50_ns,
+                1e-6 * s.render.p99_ns, static_cast<unsigned long long>(s.late_ticks),
+                static_cast<unsigned long long>(s.frames_skipped), static_cast<unsigned long long>(s.errors),
+                s.background_ct_done ? "loaded" : (s.background_ct_error.empty() ? "none" : "failed"));
+  std::string out = buf;
+  if (s.background_ct_done) {
+    std::snprintf(buf, sizeof buf, " in %.2f s, %llu fluoroscopy frames with it", s.background_ct_seconds,
+                  static_cast<unsigned long long>(s.fluoro_frames_with_background));
+    out += buf;
+  }
+  if (!s.background_ct_error.empty()) out += " (" + s.background_ct_error + ")";
+  if (!s.last_error.empty()) out += "; last error: " + s.last_error;
+  return out;
+}
+
+std::string visual_stats_json(const VisualStats& s) {
+  auto quote = [](const std::string& t) {
+    std::string q = "\"";
+    for (char c : t) {
+      if (c == '"' || c == '\\') q += '\\';
+      if (static_cast<unsigned char>(c) < 0x20) c = ' ';
+      q += c;
+    }
+    return q + "\"";
+  };
+  char buf[768];
+  std::snprintf(buf, sizeof buf,
+                "{\"frames_rendered\": %llu, \"seconds\": %.3f, \"fps\": %.2f, \"ticks\": %llu, \"late_ticks\": %llu, "
+                "\"frames_skipped\": %llu, \"errors\": %llu, \"render_ms_p50\": %.3f, \"render_ms_p99\": %.3f, "
+                "\"render_ms_max\": %.3f, \"fluoro_frames_with_background\": %llu, \"background_ct_loaded\": %s, "
+                "\"background_ct_seconds\": %.3f, ",
+                static_cast<unsigned long long>(s.frames_rendered), s.seconds, visual_fps(s),
+                static_cast<unsigned long long>(s.ticks), static_cast<unsigned long long>(s.late_ticks),
+                static_cast<unsigned long long>(s.frames_skipped), static_cast<unsigned long long>(s.errors),
+                1e-6 * s.render.p50_ns, 1e-6 * s.render.p99_ns, 1e-6 * s.render.max_ns,
+                static_cast<unsigned long long>(s.fluoro_frames_with_background), s.background_ct_done ? "true" : "false",
+                s.background_ct_seconds);
+  return buf + std::string("\"background_ct_error\": ") + quote(s.background_ct_error) +
+         ", \"last_error\": " + quote(s.last_error) + "}";
+}
 
 VisualThread::VisualThread(std::shared_ptr<const render::Scene> scene, const render::RenderSnapshot& prototype,
                            VisualParams params)
@@ -138,10 +192,26 @@ void VisualThread::run() noexcept {
   }
   started_.store(1, std::memory_order_release);
   started_.notify_all();
+  if (params_.background_ct && params_.fluoro) {
+    // Inherits this thread's affinity; nice 10 so the frames keep their CPU.
+    ct_worker_ = std::thread([this] {
+      setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), 10);  // per-thread nice (setpriority(2))
+      const auto t0 = std::chrono::steady_clock::now();
+      try {
+        ct_result_ = params_.background_ct();
+      } catch (const std::exception& e) {
+        ct_error_ = e.what();
+      }
+      ct_seconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      ct_done_.store(true, std::memory_order_release);
+    });
+  }
+  bool ct_installed = false;
 
   const haptics::MonotonicClock clock(0);  // clock_nanosleep to the deadline, no spinning
   const std::int64_t period = static_cast<std::int64_t>(std::llround(1e9 / params_.rate_hz));
-  std::int64_t deadline = clock.now_ns() + period;
+  const std::int64_t loop_start = clock.now_ns();
+  std::int64_t deadline = loop_start + period;
   bool camera_changed = true;
   while (running_.load(std::memory_order_acquire)) {
     clock.sleep_until(deadline);
@@ -166,12 +236,32 @@ void VisualThread::run() noexcept {
         key_frames_.push_back(c.id);
       }
     }
+    // The background CT arrived: install it (its projection is then computed
+    // asynchronously like a new C-arm angle's) and render to start that.
+    bool ct_arrived = false;
+    if (ct_worker_.joinable() && !ct_installed && ct_done_.load(std::memory_order_acquire)) {
+      ct_worker_.join();
+      ct_installed = true;
+      if (ct_error_.empty() && params_.fluoro) {
+        try {
+          renderer_->set_ct(std::make_shared<const anatomy::Volume>(std::move(ct_result_)));
+          ct_arrived = true;
+        } catch (const std::exception& e) {
+          ct_error_ = e.what();
+        }
+      }
+      std::lock_guard<std::mutex> lock(mutex_);
+      stats_.background_ct_done = ct_error_.empty();
+      stats_.background_ct_seconds = ct_seconds_;
+      stats_.background_ct_error = ct_error_;
+    }
     const bool fresh = buffer_.update();
     const bool view_changed = camera_changed && params_.view3d;
     if (fresh) have_snapshot_ = true;
     // The asynchronous background of a new C-arm angle finished: show it.
     const bool background_ready = params_.fluoro && renderer_->background_ready();
-    const bool render = have_snapshot_ && (fresh || view_changed || !key_frames_.empty() || background_ready);
+    const bool render =
+        have_snapshot_ && (fresh || view_changed || !key_frames_.empty() || background_ready || ct_arrived);
     std::string error;
     if (render) {
       try {
@@ -194,7 +284,9 @@ void VisualThread::run() noexcept {
       stats_.last_error = error;
     }
     stats_.render = haptics::summarize(render_ns_);
+    stats_.seconds = 1e-9 * static_cast<double>(end - loop_start);
   }
+  if (ct_worker_.joinable()) ct_worker_.join();
   renderer_.reset();  // the GL context goes with the thread that made it
 }
 
@@ -207,6 +299,7 @@ void VisualThread::render_tick(bool fresh) {
     auto frame = std::make_shared<const render::Frame>(
         view == VisualView::Fluoro ? renderer_->render_fluoro(local_, params_.fluoro_settings)
                                    : renderer_->render_3d(local_, camera_, params_.view3d_settings));
+    const bool with_background = view == VisualView::Fluoro && renderer_->background_shown();
     if (!params_.png_dir.empty()) {
       const std::vector<std::uint8_t> png = render::encode_png(*frame);
       char name[64];
@@ -215,9 +308,10 @@ void VisualThread::render_tick(bool fresh) {
     }
     if (params_.on_key_frame)
       for (std::int64_t id : key_frames_) params_.on_key_frame(view, id, *frame);
-    if (params_.keep_latest) {
-      std::lock_guard<std::mutex> lock(mutex_);
-      latest_[static_cast<int>(view)] = std::move(frame);
+    {
+      std::lock_guard<std::mutex> lock(mutex_);  // the count and the frame it counts change together
+      if (with_background) ++stats_.fluoro_frames_with_background;
+      if (params_.keep_latest) latest_[static_cast<int>(view)] = std::move(frame);
     }
   }
   key_frames_.clear();

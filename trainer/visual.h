@@ -100,6 +100,14 @@ struct VisualParams {
   std::string png_dir;                   // non-empty: every frame as numbered PNG files there
   bool keep_latest = true;               // keep each view's latest frame for latest_frame()/latest_png()
   std::function<void(VisualView, std::int64_t id, const render::Frame&)> on_key_frame;
+  // The fluoroscopy's CT, when the scene has none yet (e.g. scenario_background_ct):
+  // called once on a worker thread the visual thread starts after its renderer
+  // (so it shares the visual thread's CPU pinning; nice 10), never on the haptic
+  // thread and without delaying start(). Its volume replaces the scene's CT
+  // (Renderer::set_ct); the frames before show no background. An exception
+  // leaves the fluoroscopy without background (VisualStats::background_ct_error).
+  // stop() waits for it to finish.
+  std::function<anatomy::Volume()> background_ct;
 };
 
 struct VisualStats {
@@ -109,9 +117,23 @@ struct VisualStats {
   std::uint64_t late_ticks = 0;       // ticks that started more than a period late (re-anchored)
   std::uint64_t errors = 0;           // frames that threw (last_error holds the text)
   std::uint64_t snapshots_taken = 0;  // new snapshots taken from the triple buffer
+  std::uint64_t fluoro_frames_with_background = 0;  // fluoroscopy frames that showed a CT background
   haptics::TimingSummary render;      // per rendered tick, all views and sinks (ns)
   std::string last_error;
+  // VisualParams::background_ct: done (installed), its wall time, or what it threw.
+  bool background_ct_done = false;
+  double background_ct_seconds = 0.0;
+  std::string background_ct_error;
+  double seconds = 0.0;               // wall time of the loop so far (fps = frames_rendered / seconds)
 };
+
+// One line for the console: frames, achieved fps, render time per tick,
+// late/skipped ticks, errors and the background CT's state.
+std::string visual_stats_text(const VisualStats& stats);
+// The same as a JSON object (no trailing newline): frames_rendered, seconds,
+// fps, ticks, late_ticks, frames_skipped, errors, render_ms_p50/p99/max,
+// fluoro_frames_with_background, background_ct (loaded / seconds / error).
+std::string visual_stats_json(const VisualStats& stats);
 
 class VisualThread {
  public:
@@ -166,6 +188,11 @@ class VisualThread {
   bool have_snapshot_ = false;
   int png_number_ = 1;
   haptics::TimingHistogram render_ns_;
+  std::thread ct_worker_;
+  std::atomic<bool> ct_done_{false};
+  anatomy::Volume ct_result_;
+  std::string ct_error_;
+  double ct_seconds_ = 0.0;
 
   mutable std::mutex mutex_;  // guards what other threads read
   std::string error_;

@@ -51,11 +51,15 @@ bool has_extension(const char* list, const char* name) {
 
 }  // namespace
 
+void set_llvmpipe_threads_env(int threads) {
+  if (threads > 0) setenv("LP_NUM_THREADS", std::to_string(threads).c_str(), 0);
+}
+
 GlContext::GlContext(const ContextParams& params) {
   // Mesa reads LP_NUM_THREADS when llvmpipe initialises, i.e. inside the first
-  // EGL call: set it before any (overwrite = 0: the environment wins).
-  if (params.llvmpipe_threads > 0)
-    setenv("LP_NUM_THREADS", std::to_string(params.llvmpipe_threads).c_str(), 0);
+  // EGL call. Already set (by main, before its threads, or by the user): only
+  // read here; unset: set now (the single-threaded case, render.h).
+  if (params.llvmpipe_threads > 0 && !std::getenv("LP_NUM_THREADS")) set_llvmpipe_threads_env(params.llvmpipe_threads);
 
   const char* client_ext = eglQueryString(EGL_NO_DISPLAY, EGL_EXTENSIONS);
   EGLDisplay display = EGL_NO_DISPLAY;

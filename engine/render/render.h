@@ -10,9 +10,12 @@
 // context, framebuffer objects and glReadPixels. Core functions are called
 // directly through GLVND's libOpenGL (GL_GLEXT_PROTOTYPES + <GL/glcorearb.h>);
 // no loader. On this machine that is Mesa llvmpipe. Mesa's llvmpipe starts one
-// rasteriser thread per core unless LP_NUM_THREADS says otherwise: GlContext
-// sets it (if unset) before its first EGL call, so the renderer leaves the
-// haptic core alone.
+// rasteriser thread per core unless LP_NUM_THREADS says otherwise, read when
+// the driver loads (inside the first EGL call). A program with other threads
+// calls set_llvmpipe_threads_env at the top of main, before any thread exists
+// (setenv is not safe while another thread may read the environment);
+// GlContext then finds it set and only reads it. Single-threaded programs
+// (tests, benches) may rely on GlContext setting it when it is unset.
 //
 // Threads: a Renderer owns one GL context and makes it current on the calling
 // thread in every call; use one Renderer from one thread at a time (the visual
@@ -107,11 +110,18 @@ enum class EglPlatform {
 struct ContextParams {
   EglPlatform platform = EglPlatform::Surfaceless;
   int device_index = 0;       // for EglPlatform::Device
-  // LP_NUM_THREADS for Mesa's llvmpipe, set with setenv before the first EGL
-  // call unless the environment already has it (the user's setting wins);
-  // 0 leaves the environment alone (llvmpipe then uses one thread per core).
+  // LP_NUM_THREADS for Mesa's llvmpipe: when the environment does not have it,
+  // GlContext sets it (set_llvmpipe_threads_env) before its first EGL call —
+  // safe only while no other thread runs, so multi-threaded programs set it at
+  // the top of main; 0 leaves the environment alone (llvmpipe then uses one
+  // thread per core).
   int llvmpipe_threads = 1;
 };
+
+// Sets LP_NUM_THREADS=threads unless the environment already has it (the
+// user's setting wins); threads ≤ 0 does nothing. Call it before any thread
+// starts (setenv(3) is not thread-safe): endotrainer's main does.
+void set_llvmpipe_threads_env(int threads);
 
 // A headless OpenGL 4.5 core context (no surface: render into FBOs).
 class GlContext {
@@ -284,6 +294,9 @@ class Renderer {
   // Whether the last render_3d drew the lumen from Scene::lumen_lod.
   bool last_3d_used_lod() const;
   bool background_ready() const;
+  // The last render_fluoro showed a CT background (a non-empty CT whose
+  // projection for that geometry was installed).
+  bool background_shown() const;
   std::vector<float> vessel_thickness(const RenderSnapshot& snapshot);
   // The lumen vertex normals the 3D view lights the snapshot's deformed wall
   // with (rest normals except around the dent, see upload_wall in renderer.cpp).

@@ -479,6 +479,7 @@ struct Renderer::Impl {
   std::vector<float> lod_rest, lod_positions, lod_normals, lod_colors;
   std::vector<int> lod_changed;  // scratch
   bool last_3d_coarse = false;
+  bool fluoro_background_shown = false;
   std::shared_ptr<const anatomy::Volume> ct;  // the fluoroscopy background volume (set_ct replaces it)
   GLuint wire_vao = 0, wire_vbo = 0, lit_vao = 0, lit_vbo = 0, empty_vao = 0;
   GLuint background_tex = 0;
@@ -1121,6 +1122,8 @@ void Renderer::set_ct(std::shared_ptr<const anatomy::Volume> ct) {
   m.have_background = false;  // recomputed for the next frame (asynchronously: the old one shows meanwhile)
 }
 
+bool Renderer::background_shown() const { return impl_->fluoro_background_shown; }
+
 bool Renderer::last_3d_used_lod() const { return impl_->last_3d_coarse; }
 bool Renderer::background_ready() const { return impl_->background_ready(); }
 
@@ -1166,6 +1169,7 @@ Frame Renderer::render_fluoro(const RenderSnapshot& s, const FluoroSettings& fs)
   validate_carm(s.carm);
   m.context.make_current();
   m.ensure_background(s.carm, fs.mu_water_per_m, fs.background_async);
+  m.fluoro_background_shown = m.have_background && !m.ct->voxels.empty();
   m.upload_wall(s);
   const double level = s.contrast_on ? std::clamp(s.contrast_level, 0.0, 1.0) : 0.0;
   const bool contrast = level * fs.mu_contrast_per_m > 0.0;

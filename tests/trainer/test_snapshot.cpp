@@ -9,7 +9,13 @@
 #include <cmath>
 #include <memory>
 #include <set>
+#include <filesystem>
+#include <string>
 #include <vector>
+
+#include "engine/anatomy/phantom.h"
+#include "engine/anatomy/volume_io.h"
+#include "engine/error.h"
 
 #include "tests/step/step_fixtures.h"
 
@@ -222,6 +228,98 @@ TEST(Snapshot, LiveSnapshotRendersTheWireWhereTheCarmProjectsIt) {
   cam.width = 64;
   cam.height = 48;
   EXPECT_NO_THROW(r.render_3d(snap, cam, render::View3dSettings{}));
+}
+
+// ---------------------------------------------------------------------------
+// scenario_background_ct: the fluoroscopy's CT for each kind of anatomy source.
+
+namespace {
+
+anatomy::AnatomySource coarse_renal_source() {
+  anatomy::PhantomParams p;
+  p.spacing = Eigen::Vector3d::Constant(2e-3);
+  p.supersampling = 2;  // replaced by 1
+  p = anatomy::cropped_phantom_params(p, 10e-3);
+  anatomy::AnatomySource src;
+  src.kind = anatomy::AnatomySourceKind::Phantom;
+  src.phantom = p;
+  return src;
+}
+
+}  // namespace
+
+TEST(BackgroundCt, PhantomIsTheSpecsPhantomWithTheLumenAsBlood) {
+  const anatomy::AnatomySource src = coarse_renal_source();
+  const anatomy::Volume ct = scenario_background_ct(src, 40.0);
+  anatomy::PhantomParams p = src.phantom;
+  p.supersampling = 1;
+  const anatomy::Phantom ph = anatomy::make_phantom(p);
+  ASSERT_EQ(ct.geometry.size, ph.volume.geometry.size);
+  ASSERT_EQ(ct.voxels.size(), ph.volume.voxels.size());
+  EXPECT_TRUE(ct.geometry.origin.isApprox(ph.volume.geometry.origin));
+  std::size_t lumen = 0, bone = 0;
+  for (std::size_t i = 0; i < ct.voxels.size(); ++i) {
+    if (ph.truth_mask.voxels[i]) {
+      ++lumen;
+      ASSERT_EQ(ct.voxels[i], 40.0f) << "lumen voxel " << i << " is blood";
+    } else {
+      ASSERT_EQ(ct.voxels[i], ph.volume.voxels[i]) << "tissue voxel " << i << " is the phantom's";
+    }
+  }
+  // The vertebral bodies are in it: voxels whose centre is cancellous bone read ~700 HU.
+  const auto& g = ct.geometry;
+  double bone_sum = 0.0;
+  for (int k = 0; k < g.size[2]; ++k)
+    for (int j = 0; j < g.size[1]; ++j)
+      for (int i = 0; i < g.size[0]; ++i)
+        if (anatomy::phantom_background_tissue(p.kind, g.index_to_physical(Eigen::Vector3d(i, j, k))) ==
+            anatomy::Tissue::Cancellous) {
+          ++bone;
+          bone_sum += ct.voxels[g.linear_index(i, j, k)];
+        }
+  EXPECT_GT(lumen, 1000u);
+  ASSERT_GT(bone, 1000u);
+  EXPECT_NEAR(bone_sum / static_cast<double>(bone), 700.0, 5.0);  // PhantomLevels::cancellous_hu, noise averages out
+}
+
+TEST(BackgroundCt, VolumeIsTheFileSegmentedWithTheScenariosSeeds) {
+  anatomy::AnatomySource ph_src = coarse_renal_source();
+  ph_src.phantom.supersampling = 1;
+  const anatomy::Phantom ph = anatomy::make_phantom(ph_src.phantom);
+  const std::string path = ::testing::TempDir() + "/background_ct_renal.nrrd";
+  anatomy::write_volume(ph.volume, path);
+  anatomy::AnatomySource src;
+  src.kind = anatomy::AnatomySourceKind::Volume;
+  src.path = path;
+  for (const auto& s : ph.seeds) src.seeds.push_back(s.second);
+  const anatomy::Volume ct = scenario_background_ct(src, 40.0);
+  ASSERT_EQ(ct.voxels.size(), ph.volume.voxels.size());
+  // Without partial volume the window [195, 650] HU segments the truth lumen
+  // (350 HU ± 15 noise) and nothing else (soft tissue 40, bone ≥ 700).
+  std::size_t lumen_blood = 0, lumen = 0, changed_outside = 0;
+  for (std::size_t i = 0; i < ct.voxels.size(); ++i) {
+    if (ph.truth_mask.voxels[i]) {
+      ++lumen;
+      if (ct.voxels[i] == 40.0f) ++lumen_blood;
+    } else if (ct.voxels[i] != ph.volume.voxels[i]) {
+      ++changed_outside;
+    }
+  }
+  EXPECT_EQ(lumen_blood, lumen);
+  EXPECT_EQ(changed_outside, 0u);
+  std::filesystem::remove(path);
+  // A missing file is the volume reader's clear error.
+  src.path = ::testing::TempDir() + "/no_such_ct.nrrd";
+  EXPECT_THROW(scenario_background_ct(src), InputError);
+}
+
+TEST(BackgroundCt, SurfaceHasNoCt) {
+  anatomy::AnatomySource src;
+  src.kind = anatomy::AnatomySourceKind::Surface;
+  src.path = "whatever.stl";
+  const anatomy::Volume ct = scenario_background_ct(src);
+  EXPECT_TRUE(ct.voxels.empty());
+  EXPECT_EQ(ct.geometry.voxel_count(), 0u);
 }
 
 }  // namespace

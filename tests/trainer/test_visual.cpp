@@ -11,13 +11,17 @@
 
 #include <unistd.h>
 
+#include <cmath>
 #include <filesystem>
 #include <functional>
 #include <mutex>
 #include <string>
 #include <vector>
 
+#include "engine/anatomy/marching_cubes.h"
+#include "engine/anatomy/phantom.h"
 #include "engine/error.h"
+#include "trainer/snapshot.h"
 #include "tests/render/render_fixtures.h"
 
 #include "tests/allocation_counter.h"
@@ -111,6 +115,126 @@ TEST(VisualThread, FramesAreTheRenderersFramesOfThePublishedSnapshot) {
   EXPECT_EQ(st.frames_rendered, 2u);  // the snapshot, then its background
   EXPECT_EQ(st.render.count, st.frames_rendered);
   EXPECT_EQ(st.ticks, st.frames_rendered + st.frames_skipped);
+}
+
+// The session's fluoroscopy background (VisualParams::background_ct): a coarse
+// renal phantom whose scene has no CT; the CT arrives from the worker.
+struct RenalWorld {
+  anatomy::AnatomySource source;
+  anatomy::Phantom phantom;  // the source's phantom at supersampling 1 (scenario_background_ct's)
+  std::shared_ptr<const render::Scene> scene;  // lumen only, no CT
+  render::RenderSnapshot snapshot;
+  RenalWorld() {
+    anatomy::PhantomParams p;
+    p.spacing = Eigen::Vector3d::Constant(2e-3);
+    p = anatomy::cropped_phantom_params(p, 10e-3);
+    p.supersampling = 1;
+    source.kind = anatomy::AnatomySourceKind::Phantom;
+    source.phantom = p;
+    phantom = anatomy::make_phantom(p);
+    scene = std::make_shared<const render::Scene>(render::make_scene(
+        anatomy::marching_cubes(phantom.truth_mask), anatomy::Volume{}, anatomy::Mask{}, anatomy::CenterlineGraph{}, {}));
+    snapshot.wire_nodes = render::testing::wire_along_centerline(phantom, 0.12, 8);
+    snapshot.radiopaque_tip_nodes = 3;
+    snapshot.carm.detector_width_m = 0.40;
+    snapshot.carm.detector_height_m = 0.30;
+    const auto b = anatomy::bounds(scene->lumen);
+    snapshot.carm.isocenter = 0.5 * (b[0] + b[1]);
+  }
+  // A point inside a vertebral body (cancellous bone) on the midline near the
+  // isocentre's height, and one 60 mm to the patient's left of it (soft tissue).
+  std::pair<Eigen::Vector3d, Eigen::Vector3d> spine_and_lateral() const {
+    for (double dz = 0.0; dz < 0.05; dz += 1e-3)
+      for (double y = -0.05; y < 0.15; y += 1e-3) {
+        const Eigen::Vector3d q(0.0, y, snapshot.carm.isocenter.z() + dz);
+        if (anatomy::phantom_background_tissue(anatomy::PhantomKind::Renal, q) == anatomy::Tissue::Cancellous)
+          return {q, q + Eigen::Vector3d(0.06, 0, 0)};
+      }
+    ADD_FAILURE() << "no vertebral body found";
+    return {};
+  }
+};
+
+VisualParams fluoro_only_params() {
+  VisualParams p;
+  p.rate_hz = 100.0;
+  p.width = 128;
+  p.height = 96;
+  p.view3d = false;
+  p.fluoro_settings.photons_per_pixel = 0;  // noise off: grey levels are exact
+  p.fluoro_settings.hud = false;
+  return p;
+}
+
+int grey_at(const render::Frame& f, const render::CArm& c, const Eigen::Vector3d& p) {
+  const auto px = render::project_to_pixel(c, p);
+  EXPECT_TRUE(px.has_value());
+  if (!px) return -1;
+  const int col = static_cast<int>(std::lround(px->x())), row = static_cast<int>(std::lround(px->y()));
+  return f.rgba[(static_cast<std::size_t>(row) * static_cast<std::size_t>(f.width) + static_cast<std::size_t>(col)) * 4];
+}
+
+TEST(VisualThread, BackgroundCtArrivesFromTheWorkerAndShowsTheSpine) {
+  RenalWorld w;
+  VisualParams params = fluoro_only_params();
+  params.background_ct = [src = w.source] { return scenario_background_ct(src); };
+  VisualThread v(w.scene, prototype_like(w.snapshot), params);
+  ASSERT_TRUE(v.start()) << v.error();
+  v.write_snapshot() = w.snapshot;
+  v.publish();
+  ASSERT_TRUE(wait_for([&] { return v.stats().fluoro_frames_with_background >= 1; })) << v.stats().last_error;
+  const VisualStats st = v.stats();
+  EXPECT_TRUE(st.background_ct_done);
+  EXPECT_EQ(st.background_ct_error, "");
+  EXPECT_GT(st.background_ct_seconds, 0.0);
+  const auto frame = v.latest_frame(VisualView::Fluoro);
+  v.stop();
+  ASSERT_NE(frame, nullptr);
+  // Exactly the frame of a renderer whose scene holds that CT from the start.
+  render::RenderSnapshot s = w.snapshot;
+  s.carm.pixels_u = params.width;
+  s.carm.pixels_v = params.height;
+  render::Renderer r(std::make_shared<const render::Scene>(
+      render::make_scene(w.scene->lumen, scenario_background_ct(w.source), anatomy::Mask{}, anatomy::CenterlineGraph{}, {})));
+  render::FluoroSettings fs = params.fluoro_settings;
+  fs.background_async = false;
+  EXPECT_EQ(frame->rgba, r.render_fluoro(s, fs).rgba);
+  // Bone attenuates more than soft tissue: the spine is darker (fluoroscopy: dark = attenuating).
+  const auto [spine, lateral] = w.spine_and_lateral();
+  const int g_spine = grey_at(*frame, s.carm, spine), g_lateral = grey_at(*frame, s.carm, lateral);
+  EXPECT_LT(g_spine + 20, g_lateral) << "spine " << g_spine << ", soft tissue " << g_lateral;
+}
+
+TEST(VisualThread, WithoutCtTheFluoroscopyHasNoBackground) {
+  // render.h: no CT → L_ct = 0 everywhere and the window [−0.025, 0.25] (span 0.5),
+  // so away from wire and vessel every pixel is (0.25 − 0)/0.275 → 232 of 255.
+  RenalWorld w;
+  for (int failing = 0; failing < 2; ++failing) {
+    VisualParams params = fluoro_only_params();
+    if (failing)
+      params.background_ct = []() -> anatomy::Volume { throw InputError("ct.nrrd", "no such file", "a CT volume"); };
+    VisualThread v(w.scene, prototype_like(w.snapshot), params);
+    ASSERT_TRUE(v.start()) << v.error();
+    v.write_snapshot() = w.snapshot;
+    v.publish();
+    ASSERT_TRUE(wait_for([&] { return v.stats().frames_rendered >= 2 && (!failing || !v.stats().background_ct_error.empty()); }));
+    const auto frame = v.latest_frame(VisualView::Fluoro);
+    v.stop();
+    const VisualStats st = v.stats();
+    EXPECT_EQ(st.fluoro_frames_with_background, 0u);
+    EXPECT_FALSE(st.background_ct_done);
+    if (failing) {
+      EXPECT_NE(st.background_ct_error.find("ct.nrrd"), std::string::npos) << st.background_ct_error;
+    } else {
+      EXPECT_EQ(st.background_ct_error, "");
+    }
+    render::CArm c = w.snapshot.carm;
+    c.pixels_u = params.width;
+    c.pixels_v = params.height;
+    const auto [spine, lateral] = w.spine_and_lateral();
+    EXPECT_EQ(grey_at(*frame, c, spine), 232);
+    EXPECT_EQ(grey_at(*frame, c, lateral), 232);
+  }
 }
 
 TEST(VisualThread, RendersOnlyWhenSomethingChanged) {
