@@ -1,6 +1,7 @@
 #include "trainer/snapshot.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstddef>
 
 #include "engine/anatomy/phantom.h"
@@ -78,13 +79,24 @@ render::Scene make_model_scene(const Model& model, anatomy::Volume ct, const ana
   return render::make_scene(a.lumen, std::move(ct), lumen_mask, a.centerline, a.grading);
 }
 
+anatomy::PhantomParams background_phantom_params(const anatomy::PhantomParams& spec) {
+  const anatomy::PhantomParams nominal;  // the nominal scan box
+  anatomy::PhantomParams p = spec;
+  for (int a = 0; a < 3; ++a) {
+    const std::size_t i = static_cast<std::size_t>(a);
+    p.spacing[a] = std::max(spec.spacing[a], 1.5e-3);
+    p.size[i] = static_cast<int>(std::ceil(nominal.size[i] * nominal.spacing[a] / p.spacing[a]));
+  }
+  p.fov_center = nominal.fov_center;
+  p.supersampling = 1;
+  p.threads = 1;
+  return p;
+}
+
 anatomy::Volume scenario_background_ct(const anatomy::AnatomySource& source, double blood_hu) {
   switch (source.kind) {
     case anatomy::AnatomySourceKind::Phantom: {
-      anatomy::PhantomParams p = source.phantom;
-      p.supersampling = 1;
-      p.threads = 1;
-      anatomy::Phantom ph = anatomy::make_phantom(p);
+      anatomy::Phantom ph = anatomy::make_phantom(background_phantom_params(source.phantom));
       return render::blood_filled_ct(std::move(ph.volume), ph.truth_mask, blood_hu);
     }
     case anatomy::AnatomySourceKind::Volume: {

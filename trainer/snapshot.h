@@ -67,11 +67,9 @@ render::Scene make_model_scene(const Model& model, anatomy::Volume ct = {}, cons
 
 // The fluoroscopy background of an anatomy source (render::blood_filled_ct: HU,
 // the lumen voxels set to blood, so the CTA's own contrast does not show):
-//   Phantom  the scenario's phantom regenerated from its spec (make_phantom is
-//            deterministic: the same tissues, bone and noise as the bake's) with
-//            supersampling 1 (each voxel its centre's tissue, so no partial-volume
-//            rim of lumen contrast survives outside the truth mask) and one thread
-//            (it runs on the visual thread's worker); the truth mask is the lumen.
+//   Phantom  the scenario's phantom (same kind, tortuosity, levels, noise and
+//            seed: the same anatomy, bone and soft tissue as the bake's) generated
+//            on background_phantom_params's grid; its truth mask is the lumen.
 //   Volume   the scenario's CT file read again and segmented with its seeds and
 //            window exactly as the bake does (seeded region growing); that mask is
 //            the lumen. The whole volume is kept (the bake crops to the vessels).
@@ -81,5 +79,16 @@ render::Scene make_model_scene(const Model& model, anatomy::Volume ct = {}, cons
 // recomputed per session, off the haptic thread (VisualParams::background_ct).
 // Throws what make_phantom, read_volume and segment_region_growing throw.
 anatomy::Volume scenario_background_ct(const anatomy::AnatomySource& source, double blood_hu = 40.0);
+
+// The grid of a phantom's background CT: the phantom kind's nominal scan box
+// (PhantomParams' default 512 × 512 × 400 voxels of 0.683 × 0.683 × 0.7 mm around
+// LPS (0, 0, 0), i.e. 350 × 350 × 280 mm: the whole body width, so the image
+// shows tissue to its edges rather than the bake's grid cropped to the vessels)
+// at 1.5 mm voxels (or the spec's spacing where coarser; 11 M voxels, the
+// vertebral bodies ~40 mm wide stay well resolved at the fluoroscopy's
+// ~0.3 mm/px), supersampling 1 (each voxel its centre's tissue, so no
+// partial-volume rim of lumen contrast survives outside the truth mask), one
+// thread (it runs on the visual thread's worker).
+anatomy::PhantomParams background_phantom_params(const anatomy::PhantomParams& spec);
 
 }  // namespace endo::trainer

@@ -35,7 +35,10 @@ std::string visual_stats_text(const VisualStats& s) {
                 static_cast<unsigned long long>(s.frames_rendered), s.seconds, visual_fps(s), 1e-6 * s.render.p50_ns,
                 1e-6 * s.render.p99_ns, static_cast<unsigned long long>(s.late_ticks),
                 static_cast<unsigned long long>(s.frames_skipped), static_cast<unsigned long long>(s.errors),
-                s.background_ct_done ? "loaded" : (s.background_ct_error.empty() ? "none" : "failed"));
+                s.background_ct_done ? "loaded"
+                : !s.background_ct_error.empty() ? "failed"
+                : s.background_ct_requested ? "not ready before the last frame"
+                                            : "none");
   std::string out = buf;
   if (s.background_ct_done) {
     std::snprintf(buf, sizeof buf, " in %.2f s, %llu fluoroscopy frames with it", s.background_ct_seconds,
@@ -207,6 +210,10 @@ void VisualThread::run() noexcept {
     });
   }
   bool ct_installed = false;
+  if (ct_worker_.joinable()) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    stats_.background_ct_requested = true;
+  }
 
   const haptics::MonotonicClock clock(0);  // clock_nanosleep to the deadline, no spinning
   const std::int64_t period = static_cast<std::int64_t>(std::llround(1e9 / params_.rate_hz));

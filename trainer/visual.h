@@ -120,7 +120,8 @@ struct VisualStats {
   std::uint64_t fluoro_frames_with_background = 0;  // fluoroscopy frames that showed a CT background
   haptics::TimingSummary render;      // per rendered tick, all views and sinks (ns)
   std::string last_error;
-  // VisualParams::background_ct: done (installed), its wall time, or what it threw.
+  // VisualParams::background_ct: requested, done (installed), its wall time, or what it threw.
+  bool background_ct_requested = false;
   bool background_ct_done = false;
   double background_ct_seconds = 0.0;
   std::string background_ct_error;

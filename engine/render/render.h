@@ -175,16 +175,19 @@ struct Scene {
   anatomy::TriangleMesh lumen;          // m, LPS, closed, outward normals
   std::vector<Vec3> lumen_normals;      // angle-weighted vertex normals
   // The 3D view's level of detail for a far camera (render.h, "3D view"): the
-  // lumen decimated (quadric edge collapse) to a third of its facets, and its
-  // mean edge length; empty (and 0) for a lumen of fewer than kLodMinFacets.
+  // lumen's vertices clustered in cubes of kLodCellEdges mean edges (about a
+  // third of the facets), and its geometric error: the largest distance of a
+  // lumen vertex from it (m); empty (and 0) for a lumen of fewer than
+  // kLodMinFacets facets.
   anatomy::TriangleMesh lumen_lod;
-  double lumen_lod_edge_m = 0.0;
+  double lumen_lod_error_m = 0.0;
   anatomy::Volume ct;                   // HU with the lumen set to blood; may be empty
   anatomy::GradingWeights weights;
   std::shared_ptr<const anatomy::CenterlineLookup> lookup;  // nullptr: no grading colours
 };
 
 inline constexpr std::size_t kLodMinFacets = 20000;
+inline constexpr double kLodCellEdges = 1.75;
 
 // The CT with the voxels of `lumen_mask` (same size, or empty: none) set to
 // `blood_hu`, for the fluoroscopy background. Throws endo::InputError for a
@@ -253,10 +256,10 @@ struct View3dSettings {
   double force_arrow_m_per_n = 0.02;
   double contact_radius_m = 1.0e-3;
   double grade_halo_m = 4.0e-3;     // wall vertices within r_p + this of a wire node show its grade
-  // Level of detail: the lumen is drawn from Scene::lumen_lod when its mean edge,
-  // seen at the orbit distance, spans at most this many pixels (0: always the
-  // full lumen).
-  double lod_max_edge_px = 4.0;
+  // Level of detail: the lumen is drawn from Scene::lumen_lod when its
+  // geometric error, seen at the orbit distance, spans at most this many pixels
+  // (0: always the full lumen).
+  double lod_max_error_px = 1.0;
   bool hud = true;
   int hud_scale = 0;
 };

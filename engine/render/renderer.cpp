@@ -1302,11 +1302,11 @@ Frame Renderer::render_3d(const RenderSnapshot& s, const OrbitCamera& cam, const
   glDepthMask(GL_FALSE);
   glEnable(GL_CULL_FACE);
   glUniform1f(uniform(m.lit_prog, "alpha_scale"), static_cast<float>(std::clamp(vs.vessel_alpha, 0.0, 1.0)));
-  // Level of detail: the coarse lumen when its mean edge spans at most
-  // lod_max_edge_px pixels at the orbit distance (f = height / (2 tan(fov/2)) px per
-  // unit of depth).
+  // Level of detail: the coarse lumen when its geometric error spans at most
+  // lod_max_error_px pixels at the orbit distance (f = height / (2 tan(fov/2)) px
+  // per unit of depth).
   const double px_per_m = 0.5 * cam.height / std::tan(0.5 * cam.fov_y_rad) / cam.distance_m;
-  const bool coarse = m.has_lod() && vs.lod_max_edge_px > 0 && sc.lumen_lod_edge_m * px_per_m <= vs.lod_max_edge_px;
+  const bool coarse = m.has_lod() && vs.lod_max_error_px > 0 && sc.lumen_lod_error_m * px_per_m <= vs.lod_max_error_px;
   glBindVertexArray(coarse ? m.lod_vao : m.lumen_vao);
   const std::size_t facets = coarse ? sc.lumen_lod.facets.size() : sc.lumen.facets.size();
   for (GLenum cull : {GL_FRONT, GL_BACK}) {

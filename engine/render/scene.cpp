@@ -1,16 +1,130 @@
 // The static scene (lumen, wall colouring, fluoroscopy background volume) and
 // the CPU ray march of the CT background (see render.h).
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <limits>
+#include <map>
+#include <vector>
 #include <string>
 
+#include <Eigen/Geometry>
 #include <Eigen/LU>
 
 #include "engine/anatomy/surface_ops.h"
+#include "engine/contact/geometry.h"
 #include "engine/error.h"
 #include "engine/render/render.h"
 
 namespace endo::render {
+
+namespace {
+
+// Max over the vertices of `fine` of their distance to `coarse` (one-sided
+// Hausdorff distance sampled at the vertices; Garland & Heckbert's error
+// measure is the quadric, this is the geometric one). The coarse facets are
+// binned by their bounding boxes (inflated by `reach`) in 2 mm cells; a vertex
+// is tested against the facets of its cell (then of the 27 around it): a vertex
+// farther than `reach` from every binned facet counts as infinitely far
+// (conservative: the level of detail is then never used).
+double surface_deviation(const anatomy::TriangleMesh& fine, const anatomy::TriangleMesh& coarse, double reach = 1e-3) {
+  if (coarse.facets.empty()) return std::numeric_limits<double>::infinity();
+  const auto b = anatomy::bounds(fine);
+  const double cell = 2e-3;
+  const Vec3 origin = b[0] - Vec3::Constant(reach + cell);
+  std::array<int, 3> dims{};
+  for (int a = 0; a < 3; ++a)
+    dims[static_cast<std::size_t>(a)] = static_cast<int>((b[1][a] - origin[a] + reach + cell) / cell) + 1;
+  auto cell_of = [&](const Vec3& p) {
+    std::array<int, 3> c{};
+    for (int a = 0; a < 3; ++a)
+      c[static_cast<std::size_t>(a)] =
+          std::clamp(static_cast<int>(std::floor((p[a] - origin[a]) / cell)), 0, dims[static_cast<std::size_t>(a)] - 1);
+    return c;
+  };
+  auto index = [&](int i, int j, int k) { return static_cast<std::size_t>(i + dims[0] * (j + dims[1] * k)); };
+  std::vector<std::vector<int>> bins(static_cast<std::size_t>(dims[0]) * dims[1] * dims[2]);
+  for (std::size_t f = 0; f < coarse.facets.size(); ++f) {
+    Eigen::AlignedBox3d box;
+    for (int v : coarse.facets[f]) box.extend(coarse.vertices[static_cast<std::size_t>(v)]);
+    const auto c0 = cell_of(box.min() - Vec3::Constant(reach)), c1 = cell_of(box.max() + Vec3::Constant(reach));
+    for (int k = c0[2]; k <= c1[2]; ++k)
+      for (int j = c0[1]; j <= c1[1]; ++j)
+        for (int i = c0[0]; i <= c1[0]; ++i) bins[index(i, j, k)].push_back(static_cast<int>(f));
+  }
+  double worst = 0.0;
+  for (const Vec3& p : fine.vertices) {
+    const auto c = cell_of(p);
+    double best = std::numeric_limits<double>::infinity();
+    auto test = [&](std::size_t bin) {
+      for (int f : bins[bin]) {
+        const auto& t = coarse.facets[static_cast<std::size_t>(f)];
+        const Vec3 q = contact::closest_point_on_triangle(p, coarse.vertices[static_cast<std::size_t>(t[0])],
+                                                          coarse.vertices[static_cast<std::size_t>(t[1])],
+                                                          coarse.vertices[static_cast<std::size_t>(t[2])])
+                           .point;
+        best = std::min(best, (q - p).squaredNorm());
+      }
+    };
+    test(index(c[0], c[1], c[2]));
+    if (!(best <= reach * reach))
+      for (int k = std::max(0, c[2] - 1); k <= std::min(dims[2] - 1, c[2] + 1); ++k)
+        for (int j = std::max(0, c[1] - 1); j <= std::min(dims[1] - 1, c[1] + 1); ++j)
+          for (int i = std::max(0, c[0] - 1); i <= std::min(dims[0] - 1, c[0] + 1); ++i) test(index(i, j, k));
+    worst = std::max(worst, best <= reach * reach ? std::sqrt(best) : std::numeric_limits<double>::infinity());
+  }
+  return worst;
+}
+
+double mean_edge(const anatomy::TriangleMesh& m) {
+  double sum = 0.0;
+  for (const auto& f : m.facets)
+    for (std::size_t k = 0; k < 3; ++k)
+      sum += (m.vertices[static_cast<std::size_t>(f[k])] - m.vertices[static_cast<std::size_t>(f[(k + 1) % 3])]).norm();
+  return m.facets.empty() ? 0.0 : sum / (3.0 * static_cast<double>(m.facets.size()));
+}
+
+// Vertex clustering (Rossignac & Borrel 1993): the vertices in each cube of
+// edge `cell` merge into their mean; a facet keeps its orientation with its
+// vertices replaced by their clusters, and is dropped when two of them fall in
+// one cluster or when it repeats a kept facet. Unlike quadric edge collapse,
+// which on a straight tube collapses the axial edges until the facets span
+// centimetres, the clusters sample the surface uniformly, so the per-vertex
+// grade colours and dents keep a resolution of ~`cell`.
+anatomy::TriangleMesh cluster_vertices(const anatomy::TriangleMesh& m, double cell) {
+  anatomy::TriangleMesh out;
+  const Vec3 origin = anatomy::bounds(m)[0];
+  std::map<std::array<long, 3>, int> cluster_of_cell;
+  std::vector<int> cluster(m.vertices.size());
+  std::vector<int> members;
+  for (std::size_t v = 0; v < m.vertices.size(); ++v) {
+    std::array<long, 3> key{};
+    for (int a = 0; a < 3; ++a)
+      key[static_cast<std::size_t>(a)] = static_cast<long>(std::floor((m.vertices[v][a] - origin[a]) / cell));
+    const auto [it, added] = cluster_of_cell.try_emplace(key, static_cast<int>(out.vertices.size()));
+    if (added) {
+      out.vertices.push_back(Vec3::Zero());
+      members.push_back(0);
+    }
+    cluster[v] = it->second;
+    out.vertices[static_cast<std::size_t>(it->second)] += m.vertices[v];
+    ++members[static_cast<std::size_t>(it->second)];
+  }
+  for (std::size_t c = 0; c < out.vertices.size(); ++c) out.vertices[c] /= static_cast<double>(members[c]);
+  std::map<std::array<int, 3>, int> seen;  // sorted cluster triple → kept
+  for (const auto& f : m.facets) {
+    const std::array<int, 3> t{cluster[static_cast<std::size_t>(f[0])], cluster[static_cast<std::size_t>(f[1])],
+                               cluster[static_cast<std::size_t>(f[2])]};
+    if (t[0] == t[1] || t[1] == t[2] || t[0] == t[2]) continue;
+    std::array<int, 3> key = t;
+    std::sort(key.begin(), key.end());
+    if (!seen.emplace(key, 1).second) continue;
+    out.facets.push_back(t);
+  }
+  return out;
+}
+
+}  // namespace
 
 Scene make_scene(anatomy::TriangleMesh lumen, anatomy::Volume ct, const anatomy::Mask& lumen_mask,
                  const anatomy::CenterlineGraph& centerline, const anatomy::GradingWeights& weights,
@@ -37,16 +151,8 @@ Scene make_scene(anatomy::TriangleMesh lumen, anatomy::Volume ct, const anatomy:
     scene.lookup = std::make_shared<anatomy::CenterlineLookup>(centerline);
   }
   if (lumen.facets.size() >= kLodMinFacets) {
-    // Quadric edge collapse (Garland & Heckbert 1997) to a third of the facets.
-    scene.lumen_lod = lumen;
-    anatomy::decimate(scene.lumen_lod, static_cast<int>(lumen.facets.size() / 3));
-    double sum = 0.0;
-    for (const auto& f : scene.lumen_lod.facets)
-      for (int k = 0; k < 3; ++k)
-        sum += (scene.lumen_lod.vertices[static_cast<std::size_t>(f[static_cast<std::size_t>(k)])] -
-                scene.lumen_lod.vertices[static_cast<std::size_t>(f[static_cast<std::size_t>((k + 1) % 3)])])
-                   .norm();
-    scene.lumen_lod_edge_m = scene.lumen_lod.facets.empty() ? 0.0 : sum / (3.0 * scene.lumen_lod.facets.size());
+    scene.lumen_lod = cluster_vertices(lumen, kLodCellEdges * mean_edge(lumen));
+    scene.lumen_lod_error_m = surface_deviation(lumen, scene.lumen_lod);
   }
   scene.lumen = std::move(lumen);
   scene.ct = std::move(ct);

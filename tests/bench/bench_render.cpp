@@ -104,7 +104,7 @@ World& world() {
     fluoro.write(w->renderer->render_fluoro(s, FluoroSettings{}));
     view.write(w->renderer->render_3d(s, w->camera, View3dSettings{}));
     View3dSettings full;
-    full.lod_max_edge_px = 0;  // the same frame from the full lumen (bench_3d_000002.png)
+    full.lod_max_error_px = 0;  // the same frame from the full lumen (bench_3d_000002.png)
     view.write(w->renderer->render_3d(s, w->camera, full));
     // Small frames for docs/images: the wire drifting off the centerline into the
     // warning and dangerous zones near its tip, with contrast on and off.
@@ -217,6 +217,7 @@ void BM_View3d1024x768(benchmark::State& state) {
   state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
   state.counters["facets"] = static_cast<double>(w.ps.scene->lumen.facets.size());
   state.counters["lod_facets"] = w.renderer->last_3d_used_lod() ? static_cast<double>(w.ps.scene->lumen_lod.facets.size()) : 0.0;
+  state.counters["lod_error_um"] = 1e6 * w.ps.scene->lumen_lod_error_m;
 }
 
 void BM_EncodePng1024x768(benchmark::State& state) {

@@ -718,6 +718,121 @@ TEST(View3d, WallNearTheWireShowsItsGrade) {
   EXPECT_LT(std::abs(int(c[0]) - int(c[1])), 20);
 }
 
+// Level of detail: a tube of ~30k facets gets a decimated lumen for far
+// cameras; the coarse frame is close to the full one, close cameras use the
+// full lumen, and the coarse wall follows the dent and shows the grade halo.
+TEST(View3d, LevelOfDetailForFarCamerasFollowsDentAndGrade) {
+  const double R = 5e-3, h = 0.35e-3;
+  anatomy::Image<float> field;
+  const int n[3] = {41, 41, 231};
+  field.geometry.size = {n[0], n[1], n[2]};
+  field.geometry.spacing = Vec3::Constant(h);
+  field.geometry.origin = Vec3(-20 * h, -20 * h, -115 * h);
+  field.voxels.resize(field.geometry.voxel_count());
+  for (int k = 0; k < n[2]; ++k)
+    for (int j = 0; j < n[1]; ++j)
+      for (int i = 0; i < n[0]; ++i) {
+        const Vec3 p = field.geometry.index_to_physical(Vec3(i, j, k));
+        const double z = std::clamp(p.z(), -0.035, 0.035);
+        field.at(i, j, k) = static_cast<float>(R - (p - Vec3(0, 0, z)).norm());
+      }
+  anatomy::CenterlineGraph cl;
+  cl.branches.resize(1);
+  cl.branches[0].name = "tube";
+  for (int i = 0; i <= 70; ++i) {
+    anatomy::CenterlinePoint q;
+    q.position = Vec3(0, 0, -0.035 + 1e-3 * i);
+    q.radius = R;
+    q.arclength = 1e-3 * i;
+    cl.branches[0].points.push_back(q);
+  }
+  auto scene = std::make_shared<const Scene>(
+      make_scene(anatomy::marching_cubes(field, 0.0f), anatomy::Volume{}, anatomy::Mask{}, cl, {}));
+  const std::size_t full = scene->lumen.facets.size(), coarse = scene->lumen_lod.facets.size();
+  ASSERT_GE(full, kLodMinFacets);
+  EXPECT_LT(coarse, full / 2);
+  EXPECT_GT(coarse, full / 5);
+  // The coarse tube stays within a fraction of a voxel of the full one (both
+  // approximate the same cylinder), and the error is no smaller than a sampled check.
+  EXPECT_GT(scene->lumen_lod_error_m, 0.0);
+  EXPECT_LT(scene->lumen_lod_error_m, 0.5 * h);
+  double radial = 0.0;  // how far the coarse vertices are from the exact radius (the fine ones within MC error)
+  for (const Vec3& v : scene->lumen_lod.vertices)
+    if (std::abs(v.z()) < 0.03) radial = std::max(radial, std::abs(std::hypot(v.x(), v.y()) - R));
+  EXPECT_LT(radial, 0.5 * h);
+  Renderer r(scene);
+  RenderSnapshot s;
+  s.wire_nodes = {Vec3(0, -0.9 * R, 0.0), Vec3(0, 0, 0.02)};  // dangerous (towards the camera), safe
+  View3dSettings vs;
+  vs.hud = false;
+  vs.wire_display_scale = 1e-3;  // hide the tube: only the wall shows colour
+  vs.grade_halo_m = 3e-3;
+  OrbitCamera cam;
+  cam.width = 96;
+  cam.height = 96;
+  cam.distance_m = 0.1;  // ~1315 px/m: the coarse lumen's error spans < 1 px
+  auto mean_diff = [](const Frame& a, const Frame& b) {
+    double sum = 0;
+    for (std::size_t i = 0; i < a.rgba.size(); ++i) sum += std::abs(int(a.rgba[i]) - int(b.rgba[i]));
+    return sum / static_cast<double>(a.rgba.size());
+  };
+  const Frame lod = r.render_3d(s, cam, vs);
+  EXPECT_TRUE(r.last_3d_used_lod());
+  View3dSettings no_lod = vs;
+  no_lod.lod_max_error_px = 0;
+  const Frame ref = r.render_3d(s, cam, no_lod);
+  EXPECT_FALSE(r.last_3d_used_lod());
+  EXPECT_LT(mean_diff(lod, ref), 1.5) << "the coarse lumen looks like the full one from afar";
+  // The grade halo on the coarse wall (as WallNearTheWireShowsItsGrade on the full one).
+  vs.vessel_alpha = 1.0;
+  const Frame halo = r.render_3d(s, cam, vs);
+  ASSERT_TRUE(r.last_3d_used_lod());
+  auto px = [&](const Frame& f, const Vec3& p) {
+    const double fy = 1.0 / std::tan(0.5 * cam.fov_y_rad), depth = p.y() + cam.distance_m;
+    const int x = static_cast<int>(std::lround((p.x() / depth * fy + 1) * 0.5 * cam.width - 0.5));
+    const int y = static_cast<int>(std::lround((1 - p.z() / depth * fy) * 0.5 * cam.height - 0.5));
+    const std::uint8_t* c = f.rgba.data() + (static_cast<std::size_t>(y) * cam.width + x) * 4;
+    return std::array<int, 3>{c[0], c[1], c[2]};
+  };
+  const auto danger = px(halo, Vec3(0, -R, 0)), safe = px(halo, Vec3(0, -R, 0.02)), plain = px(halo, Vec3(0, -R, -0.025));
+  EXPECT_GT(danger[0] - danger[1], 60) << "red near the dangerous node";
+  EXPECT_GT(safe[1] - safe[0], 15) << "green near the safe node";
+  EXPECT_GT(plain[2], plain[0]) << "neutral far from the wire";
+  // A dent (3 mm into the wall facing the camera at z = −20 mm, Gaussian over 2 mm)
+  // on the full lumen's vertices moves the coarse wall there; its removal restores
+  // the frame exactly.
+  RenderSnapshot dented = s;
+  const Vec3 at(0, -R, -0.02);
+  for (std::size_t i = 0; i < scene->lumen.vertices.size(); ++i) {
+    const double q = (scene->lumen.vertices[i] - at).norm() / 2e-3;
+    if (q < 3.0) dented.wall.push_back({static_cast<int>(i), Vec3(0, 3e-3 * std::exp(-q * q), 0)});
+  }
+  const Frame dent = r.render_3d(dented, cam, vs);
+  ASSERT_TRUE(r.last_3d_used_lod());
+  int changed_near = 0, changed_far = 0;
+  for (int y = 0; y < cam.height; ++y)
+    for (int x = 0; x < cam.width; ++x) {
+      const std::size_t i = (static_cast<std::size_t>(y) * cam.width + x) * 4;
+      const bool differs = dent.rgba[i] != halo.rgba[i] || dent.rgba[i + 1] != halo.rgba[i + 1];
+      const double wz = (0.5 - (y + 0.5) / cam.height) * 2.0 * std::tan(0.5 * cam.fov_y_rad) * (cam.distance_m - R);
+      // The coarse facets are long along the tube's axis: a moved coarse vertex
+      // tilts facets up to ~2 edges from the 6 mm dent.
+      (std::abs(wz - at.z()) < 16e-3 ? changed_near : changed_far) += differs ? 1 : 0;
+    }
+  EXPECT_GT(changed_near, 10) << "the dent shows on the coarse wall";
+  EXPECT_EQ(changed_far, 0) << "and only there";
+  EXPECT_EQ(r.render_3d(s, cam, vs).rgba, halo.rgba);
+  // The switch: the coarse lumen from the distance at which its error spans
+  // lod_max_error_px pixels (f = (height/2) / tan(fov/2) px at unit depth), the full one closer.
+  const double switch_m = scene->lumen_lod_error_m * (0.5 * cam.height / std::tan(0.5 * cam.fov_y_rad)) / vs.lod_max_error_px;
+  cam.distance_m = 1.05 * switch_m;
+  r.render_3d(s, cam, vs);
+  EXPECT_TRUE(r.last_3d_used_lod());
+  cam.distance_m = 0.95 * switch_m;
+  r.render_3d(s, cam, vs);
+  EXPECT_FALSE(r.last_3d_used_lod());
+}
+
 // ---------------------------------------------------------------------------
 
 TEST(Sinks, PngRoundTripAndNumberedFiles) {

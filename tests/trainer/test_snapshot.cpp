@@ -251,8 +251,11 @@ anatomy::AnatomySource coarse_renal_source() {
 TEST(BackgroundCt, PhantomIsTheSpecsPhantomWithTheLumenAsBlood) {
   const anatomy::AnatomySource src = coarse_renal_source();
   const anatomy::Volume ct = scenario_background_ct(src, 40.0);
-  anatomy::PhantomParams p = src.phantom;
-  p.supersampling = 1;
+  const anatomy::PhantomParams p = background_phantom_params(src.phantom);
+  EXPECT_EQ(p.supersampling, 1);
+  EXPECT_EQ(p.spacing.x(), 2e-3);  // the spec's where coarser than 1.5 mm
+  EXPECT_EQ(p.size[0], 175);       // 512 × 0.683 mm = 349.7 mm of body width at 2 mm
+  EXPECT_EQ(p.size[2], 140);       // 400 × 0.7 mm = 280 mm
   const anatomy::Phantom ph = anatomy::make_phantom(p);
   ASSERT_EQ(ct.geometry.size, ph.volume.geometry.size);
   ASSERT_EQ(ct.voxels.size(), ph.volume.voxels.size());
