@@ -29,7 +29,10 @@
 //             (HU → μ: the definition of the Hounsfield unit, μ_air ≈ 0),
 //             trilinear samples every min(spacing), computed on the CPU once
 //             per C-arm geometry and cached (lumen voxels are replaced by
-//             blood, so the CTA's own contrast does not show);
+//             blood, so the CTA's own contrast does not show). No CT (an
+//             empty volume): L_ct = 0 everywhere and the automatic window is
+//             [−0.025, 0.25], so the image is a uniform light grey (232/255
+//             without noise) on which only wire and contrast show;
 //   t_vessel  length of the ray inside the (deformed) lumen: one additive
 //             pass over every lumen facet writing +|P−S| on facets where the
 //             ray leaves the lumen and −|P−S| where it enters (closed mesh:
@@ -52,7 +55,12 @@
 // 3D view: opaque wire tube (nodes coloured by their grade, seed 0 eq. 4 via
 // the scene's CenterlineLookup), contact points as spheres with force arrows,
 // the target sphere, then the lumen semi-transparent (back faces, then front
-// faces, no depth write); orbit camera. Lighting is evaluated per vertex
+// faces, no depth write); orbit camera. Level of detail: from afar the lumen
+// is drawn from Scene::lumen_lod (vertex clustering, ~1/3 of the facets) when
+// its measured geometric error spans ≤ View3dSettings::lod_max_error_px at
+// the orbit distance; each coarse vertex takes the dent, deformed normal and
+// grade colour of its nearest lumen vertex, so the halo and the dent show on
+// it too (to the cluster size, ~1.75 mean edges). Lighting is evaluated per vertex
 // (two-sided Lambert + Blinn–Phong headlight). The deformed wall: each
 // snapshot's displacements (duplicates summed) move their vertices, and the
 // angle-weighted normals of the displaced vertices and their 1-ring are
