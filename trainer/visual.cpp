@@ -3,9 +3,6 @@
 #include <pthread.h>
 #include <sched.h>
 #include <sys/prctl.h>
-#include <sys/resource.h>
-#include <sys/syscall.h>
-#include <unistd.h>
 
 #include <chrono>
 #include <cmath>
@@ -196,9 +193,11 @@ void VisualThread::run() noexcept {
   started_.store(1, std::memory_order_release);
   started_.notify_all();
   if (params_.background_ct && params_.fluoro) {
-    // Inherits this thread's affinity; nice 10 so the frames keep their CPU.
+    // Inherits this thread's affinity. Normal priority: until it is done the
+    // fluoroscopy has no background to show, and a niced worker is starved on a
+    // loaded CPU (measured: 4.5 s for the CT and no projection within 16 s at
+    // load 7 with nice 10).
     ct_worker_ = std::thread([this] {
-      setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), 10);  // per-thread nice (setpriority(2))
       const auto t0 = std::chrono::steady_clock::now();
       try {
         ct_result_ = params_.background_ct();

@@ -102,7 +102,7 @@ struct VisualParams {
   std::function<void(VisualView, std::int64_t id, const render::Frame&)> on_key_frame;
   // The fluoroscopy's CT, when the scene has none yet (e.g. scenario_background_ct):
   // called once on a worker thread the visual thread starts after its renderer
-  // (so it shares the visual thread's CPU pinning; nice 10), never on the haptic
+  // (so it shares the visual thread's CPU pinning), never on the haptic
   // thread and without delaying start(). Its volume replaces the scene's CT
   // (Renderer::set_ct); the frames before show no background. An exception
   // leaves the fluoroscopy without background (VisualStats::background_ct_error).

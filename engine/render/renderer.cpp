@@ -752,8 +752,13 @@ struct Renderer::Impl {
     job->carm = carm;
     job->mu = mu;
     BackgroundJob* j = job.get();
-    job->thread = std::thread([j, ct = ct] {  // the job keeps its volume alive
-      setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), 10);  // per-thread nice (setpriority(2))
+    // Nice 10 while a background of this size is on screen (the frames keep their
+    // CPU; the old angle's image is still useful); nice 0 when there is none to
+    // show (the frames without it are of little use, and on a loaded CPU a nice-10
+    // job is starved for tens of seconds).
+    const bool showing = background_w == carm.pixels_u && background_h == carm.pixels_v && background_max > 0.0f;
+    job->thread = std::thread([j, ct = ct, nice = showing ? 10 : 0] {  // the job keeps its volume alive
+      if (nice) setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), nice);  // per-thread nice (setpriority(2))
       j->result = ct_line_integrals(*ct, j->carm, j->mu, &j->cancel);
       j->done.store(true, std::memory_order_release);
     });

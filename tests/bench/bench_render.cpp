@@ -195,9 +195,11 @@ void BM_Fluoroscopy1024x768(benchmark::State& state) {
   state.counters["dent_vertices"] = static_cast<double>(s.wall.size());
 }
 
+// Arg: the level of detail on (1, the default settings) or off (0: the full lumen always).
 void BM_View3d1024x768(benchmark::State& state) {
   World& w = world();
   View3dSettings vs;
+  if (state.range(0) == 0) vs.lod_max_error_px = 0;
   OrbitCamera cam = w.camera;
   RenderSnapshot s = w.snapshot;
   const double cpu0 = process_cpu_s();
@@ -246,7 +248,7 @@ void BM_FluoroBackground1024x768(benchmark::State& state) {
 // Real time: llvmpipe rasterises in its own thread, so the calling thread's CPU time
 // undercounts the frame.
 BENCHMARK(BM_Fluoroscopy1024x768)->Args({1, 1})->Args({1, 0})->Args({0, 1})->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
-BENCHMARK(BM_View3d1024x768)->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
+BENCHMARK(BM_View3d1024x768)->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
 BENCHMARK(BM_EncodePng1024x768)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_FluoroBackground1024x768)->Unit(benchmark::kMillisecond)->Iterations(2);
 
