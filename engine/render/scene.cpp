@@ -11,7 +11,6 @@
 #include <Eigen/Geometry>
 #include <Eigen/LU>
 
-#include "engine/anatomy/surface_ops.h"
 #include "engine/contact/geometry.h"
 #include "engine/error.h"
 #include "engine/render/render.h"
