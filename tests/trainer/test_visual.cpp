@@ -33,6 +33,10 @@ namespace {
 
 constexpr double kDeg = 3.14159265358979323846 / 180.0;
 
+// LP_NUM_THREADS before any thread exists (render.h): the visual threads below
+// then only read it.
+const bool kLlvmpipeThreadsSet = (render::set_llvmpipe_threads_env(1), true);
+
 bool wait_for(const std::function<bool()>& done, int max_ms = 60'000) {
   for (int t = 0; t < max_ms; t += 5) {
     if (done()) return true;
