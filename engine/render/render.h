@@ -10,9 +10,12 @@
 // context, framebuffer objects and glReadPixels. Core functions are called
 // directly through GLVND's libOpenGL (GL_GLEXT_PROTOTYPES + <GL/glcorearb.h>);
 // no loader. On this machine that is Mesa llvmpipe. Mesa's llvmpipe starts one
-// rasteriser thread per core unless LP_NUM_THREADS says otherwise: GlContext
-// sets it (if unset) before its first EGL call, so the renderer leaves the
-// haptic core alone.
+// rasteriser thread per core unless LP_NUM_THREADS says otherwise, read when
+// the driver loads (inside the first EGL call). A program with other threads
+// calls set_llvmpipe_threads_env at the top of main, before any thread exists
+// (setenv is not safe while another thread may read the environment);
+// GlContext then finds it set and only reads it. Single-threaded programs
+// (tests, benches) may rely on GlContext setting it when it is unset.
 //
 // Threads: a Renderer owns one GL context and makes it current on the calling
 // thread in every call; use one Renderer from one thread at a time (the visual
@@ -26,7 +29,10 @@
 //             (HU → μ: the definition of the Hounsfield unit, μ_air ≈ 0),
 //             trilinear samples every min(spacing), computed on the CPU once
 //             per C-arm geometry and cached (lumen voxels are replaced by
-//             blood, so the CTA's own contrast does not show);
+//             blood, so the CTA's own contrast does not show). No CT (an
+//             empty volume): L_ct = 0 everywhere and the automatic window is
+//             [−0.025, 0.25], so the image is a uniform light grey (232/255
+//             without noise) on which only wire and contrast show;
 //   t_vessel  length of the ray inside the (deformed) lumen: one additive
 //             pass over every lumen facet writing +|P−S| on facets where the
 //             ray leaves the lumen and −|P−S| where it enters (closed mesh:
@@ -49,7 +55,12 @@
 // 3D view: opaque wire tube (nodes coloured by their grade, seed 0 eq. 4 via
 // the scene's CenterlineLookup), contact points as spheres with force arrows,
 // the target sphere, then the lumen semi-transparent (back faces, then front
-// faces, no depth write); orbit camera. Lighting is evaluated per vertex
+// faces, no depth write); orbit camera. Level of detail: from afar the lumen
+// is drawn from Scene::lumen_lod (vertex clustering, ~1/3 of the facets) when
+// its measured geometric error spans ≤ View3dSettings::lod_max_error_px at
+// the orbit distance; each coarse vertex takes the dent, deformed normal and
+// grade colour of its nearest lumen vertex, so the halo and the dent show on
+// it too (to the cluster size, ~1.75 mean edges). Lighting is evaluated per vertex
 // (two-sided Lambert + Blinn–Phong headlight). The deformed wall: each
 // snapshot's displacements (duplicates summed) move their vertices, and the
 // angle-weighted normals of the displaced vertices and their 1-ring are
@@ -107,11 +118,18 @@ enum class EglPlatform {
 struct ContextParams {
   EglPlatform platform = EglPlatform::Surfaceless;
   int device_index = 0;       // for EglPlatform::Device
-  // LP_NUM_THREADS for Mesa's llvmpipe, set with setenv before the first EGL
-  // call unless the environment already has it (the user's setting wins);
-  // 0 leaves the environment alone (llvmpipe then uses one thread per core).
+  // LP_NUM_THREADS for Mesa's llvmpipe: when the environment does not have it,
+  // GlContext sets it (set_llvmpipe_threads_env) before its first EGL call —
+  // safe only while no other thread runs, so multi-threaded programs set it at
+  // the top of main; 0 leaves the environment alone (llvmpipe then uses one
+  // thread per core).
   int llvmpipe_threads = 1;
 };
+
+// Sets LP_NUM_THREADS=threads unless the environment already has it (the
+// user's setting wins); threads ≤ 0 does nothing. Call it before any thread
+// starts (setenv(3) is not thread-safe): endotrainer's main does.
+void set_llvmpipe_threads_env(int threads);
 
 // A headless OpenGL 4.5 core context (no surface: render into FBOs).
 class GlContext {
@@ -164,10 +182,25 @@ struct RenderSnapshot {
 struct Scene {
   anatomy::TriangleMesh lumen;          // m, LPS, closed, outward normals
   std::vector<Vec3> lumen_normals;      // angle-weighted vertex normals
+  // The 3D view's level of detail for a far camera (render.h, "3D view"): the
+  // lumen's vertices clustered in cubes of kLodCellEdges mean edges (about a
+  // third of the facets), and its geometric error: the largest distance of a
+  // lumen vertex from it (m); empty (and 0) for a lumen of fewer than
+  // kLodMinFacets facets.
+  anatomy::TriangleMesh lumen_lod;
+  double lumen_lod_error_m = 0.0;
   anatomy::Volume ct;                   // HU with the lumen set to blood; may be empty
   anatomy::GradingWeights weights;
   std::shared_ptr<const anatomy::CenterlineLookup> lookup;  // nullptr: no grading colours
 };
+
+inline constexpr std::size_t kLodMinFacets = 20000;
+inline constexpr double kLodCellEdges = 1.75;
+
+// The CT with the voxels of `lumen_mask` (same size, or empty: none) set to
+// `blood_hu`, for the fluoroscopy background. Throws endo::InputError for a
+// volume whose voxel count is not its geometry's or a mask of another size.
+anatomy::Volume blood_filled_ct(anatomy::Volume ct, const anatomy::Mask& lumen_mask, double blood_hu = 40.0);
 
 // Builds the scene. `lumen_mask` (same geometry as `ct`, or empty) marks the
 // voxels whose HU are replaced by `blood_hu` for the fluoroscopy background.
@@ -231,6 +264,10 @@ struct View3dSettings {
   double force_arrow_m_per_n = 0.02;
   double contact_radius_m = 1.0e-3;
   double grade_halo_m = 4.0e-3;     // wall vertices within r_p + this of a wire node show its grade
+  // Level of detail: the lumen is drawn from Scene::lumen_lod when its
+  // geometric error, seen at the orbit distance, spans at most this many pixels
+  // (0: always the full lumen).
+  double lod_max_error_px = 1.0;
   bool hud = true;
   int hud_scale = 0;
 };
@@ -260,7 +297,17 @@ class Renderer {
   // An asynchronous background (background_async) was requested and is not
   // shown yet; ready: it is computed, and the next render_fluoro shows it.
   bool background_pending() const;
+  // Replaces the fluoroscopy's CT volume (HU, the lumen already blood:
+  // blood_filled_ct); the background is recomputed for the next frame (with
+  // background_async the current one shows until it is ready). Throws
+  // InputError for a null or inconsistent volume.
+  void set_ct(std::shared_ptr<const anatomy::Volume> ct);
+  // Whether the last render_3d drew the lumen from Scene::lumen_lod.
+  bool last_3d_used_lod() const;
   bool background_ready() const;
+  // The last render_fluoro showed a CT background (a non-empty CT whose
+  // projection for that geometry was installed).
+  bool background_shown() const;
   std::vector<float> vessel_thickness(const RenderSnapshot& snapshot);
   // The lumen vertex normals the 3D view lights the snapshot's deformed wall
   // with (rest normals except around the dent, see upload_wall in renderer.cpp).

@@ -103,6 +103,9 @@ World& world() {
     PngSequenceSink fluoro(dir, "bench_fluoro_"), view(dir, "bench_3d_");
     fluoro.write(w->renderer->render_fluoro(s, FluoroSettings{}));
     view.write(w->renderer->render_3d(s, w->camera, View3dSettings{}));
+    View3dSettings full;
+    full.lod_max_error_px = 0;  // the same frame from the full lumen (bench_3d_000002.png)
+    view.write(w->renderer->render_3d(s, w->camera, full));
     // Small frames for docs/images: the wire drifting off the centerline into the
     // warning and dangerous zones near its tip, with contrast on and off.
     RenderSnapshot d = s;
@@ -192,9 +195,11 @@ void BM_Fluoroscopy1024x768(benchmark::State& state) {
   state.counters["dent_vertices"] = static_cast<double>(s.wall.size());
 }
 
+// Arg: the level of detail on (1, the default settings) or off (0: the full lumen always).
 void BM_View3d1024x768(benchmark::State& state) {
   World& w = world();
   View3dSettings vs;
+  if (state.range(0) == 0) vs.lod_max_error_px = 0;
   OrbitCamera cam = w.camera;
   RenderSnapshot s = w.snapshot;
   const double cpu0 = process_cpu_s();
@@ -213,6 +218,8 @@ void BM_View3d1024x768(benchmark::State& state) {
   state.counters["cpu_ms_per_frame"] = 1e3 * (process_cpu_s() - cpu0) / static_cast<double>(state.iterations());
   state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
   state.counters["facets"] = static_cast<double>(w.ps.scene->lumen.facets.size());
+  state.counters["lod_facets"] = w.renderer->last_3d_used_lod() ? static_cast<double>(w.ps.scene->lumen_lod.facets.size()) : 0.0;
+  state.counters["lod_error_um"] = 1e6 * w.ps.scene->lumen_lod_error_m;
 }
 
 void BM_EncodePng1024x768(benchmark::State& state) {
@@ -241,7 +248,7 @@ void BM_FluoroBackground1024x768(benchmark::State& state) {
 // Real time: llvmpipe rasterises in its own thread, so the calling thread's CPU time
 // undercounts the frame.
 BENCHMARK(BM_Fluoroscopy1024x768)->Args({1, 1})->Args({1, 0})->Args({0, 1})->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
-BENCHMARK(BM_View3d1024x768)->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
+BENCHMARK(BM_View3d1024x768)->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
 BENCHMARK(BM_EncodePng1024x768)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_FluoroBackground1024x768)->Unit(benchmark::kMillisecond)->Iterations(2);
 
