@@ -1,6 +1,8 @@
 #include "engine/model.h"
 
+#include <chrono>
 #include <cmath>
+#include <ctime>
 #include <string>
 
 #include "engine/contact/stability.h"
@@ -20,10 +22,40 @@ Eigen::Vector3d perpendicular(const Eigen::Vector3d& d) {
   return (a - a.dot(d) * d).normalized();
 }
 
+double cpu_now() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
+
+// Times a scope into `phases` (when non-null).
+class PhaseTimer {
+ public:
+  PhaseTimer(std::vector<ModelPhase>* phases, std::string name)
+      : phases_(phases), name_(std::move(name)), t0_(std::chrono::steady_clock::now()), c0_(cpu_now()) {}
+  ~PhaseTimer() {
+    if (phases_)
+      phases_->push_back({name_, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count(),
+                          cpu_now() - c0_});
+  }
+  PhaseTimer(const PhaseTimer&) = delete;
+  PhaseTimer& operator=(const PhaseTimer&) = delete;
+
+ private:
+  std::vector<ModelPhase>* phases_;
+  std::string name_;
+  std::chrono::steady_clock::time_point t0_;
+  double c0_;
+};
+
+void mismatch(const std::string& where, const std::string& what, std::size_t found, std::size_t expected) {
+  throw InputError(where, what + " of size " + std::to_string(found), std::to_string(expected) + " (the anatomy's)");
+}
+
 }  // namespace
 
-Model make_model(std::shared_ptr<const anatomy::AnatomyModel> anatomy, const guidewire::DeviceParams& device,
-                 const ModelParams& params) {
+void check_model_inputs(const std::shared_ptr<const anatomy::AnatomyModel>& anatomy,
+                        const guidewire::DeviceParams& device, const ModelParams& params) {
   if (!anatomy) throw InputError("make_model: anatomy", "null", "a baked AnatomyModel");
   if (!anatomy->centerline_lookup) throw InputError("make_model: anatomy.centerline_lookup", "null", "a built lookup");
   if (anatomy->lumen.facets.empty()) throw InputError("make_model: anatomy.lumen", "no facets", "a lumen surface");
@@ -39,7 +71,104 @@ Model make_model(std::shared_ptr<const anatomy::AnatomyModel> anatomy, const gui
   const Eigen::Vector3d dir = anatomy->entry_direction;
   if (!(dir.allFinite() && dir.norm() > 0.0) || !anatomy->entry_point.allFinite())
     throw InputError("make_model: anatomy.entry_direction", "zero or non-finite", "a finite entry point and direction");
+  require(params.box_leaf_size >= 1, "box_leaf_size", std::to_string(params.box_leaf_size), ">= 1");
+  // The coupling stiffness (checked again, and chosen, by make_model): before
+  // the contact bake, so a bad value costs nothing.
+  const double bound =
+      std::min(contact::passivity_max_stiffness(params.device_damping, params.virtual_damping, params.dt),
+               contact::sampled_stability_max_stiffness(params.device_mass, params.device_damping,
+                                                        params.virtual_damping, params.dt));
+  require(bound > 0.0, "device_damping/device_mass", "no positive stable stiffness (bound " + std::to_string(bound) + " N/m)",
+          "b > |B| and positive mass");
+  if (params.coupling_stiffness > 0.0)
+    require(params.coupling_stiffness < bound, "coupling_stiffness", std::to_string(params.coupling_stiffness) + " N/m",
+            "below the haptic bound " + std::to_string(bound) + " N/m");
+}
 
+ContactBake bake_contact(const anatomy::AnatomyModel& anatomy, int box_leaf_size, std::vector<ModelPhase>* phases) {
+  ContactBake c;
+  // Broad phase: one box tree per centerline branch (seed 1 II.B), each facet
+  // labelled with the branch of its centroid's nearest centerline point.
+  const anatomy::TriangleMesh& lumen = anatomy.lumen;
+  {
+    PhaseTimer t(phases, "facet branches");
+    c.facet_branch.resize(lumen.facets.size());
+    for (size_t f = 0; f < lumen.facets.size(); ++f) {
+      const auto& F = lumen.facets[f];
+      const Eigen::Vector3d centroid = (lumen.vertices[F[0]] + lumen.vertices[F[1]] + lumen.vertices[F[2]]) / 3.0;
+      c.facet_branch[f] = std::max(0, anatomy.centerline_lookup->nearest(centroid).branch);
+    }
+  }
+  {
+    PhaseTimer t(phases, "space boxes");
+    c.boxes = contact::build_space_boxes(lumen.vertices, lumen.facets, c.facet_branch, box_leaf_size);
+  }
+  {
+    PhaseTimer t(phases, "condense wall");
+    c.wall = contact::condense_wall(anatomy.wall, anatomy.topology);
+  }
+  return c;
+}
+
+void check_contact_bake(const ContactBake& c, const anatomy::AnatomyModel& anatomy, int box_leaf_size,
+                        const std::string& where) {
+  const std::size_t nf = anatomy.lumen.facets.size();
+  const std::size_t nv = static_cast<std::size_t>(anatomy.topology.vertex_count);
+  const std::size_t ne = static_cast<std::size_t>(anatomy.topology.edge_count());
+  if (c.facet_branch.size() != nf) mismatch(where, "facet_branch", c.facet_branch.size(), nf);
+  for (int b : c.facet_branch)
+    if (b < 0) throw InputError(where, "a negative facet branch label", "labels >= 0");
+  const contact::SpaceBoxes& B = c.boxes;
+  if (B.leaf_size != box_leaf_size)
+    throw InputError(where, "space boxes of leaf size " + std::to_string(B.leaf_size),
+                     "leaf size " + std::to_string(box_leaf_size) + " (ModelParams::box_leaf_size)");
+  if (B.facet_order.size() != nf) mismatch(where, "boxes.facet_order", B.facet_order.size(), nf);
+  std::vector<char> seen(nf, 0);
+  for (int f : B.facet_order) {
+    if (f < 0 || static_cast<std::size_t>(f) >= nf || seen[static_cast<std::size_t>(f)])
+      throw InputError(where, "boxes.facet_order is not a permutation of the facets", "each facet once");
+    seen[static_cast<std::size_t>(f)] = 1;
+  }
+  const int nodes = static_cast<int>(B.nodes.size());
+  if (B.branch_roots.size() != B.branch_labels.size())
+    mismatch(where, "boxes.branch_roots", B.branch_roots.size(), B.branch_labels.size());
+  for (int r : B.branch_roots)
+    if (r < 0 || r >= nodes) throw InputError(where, "a box tree root out of range", "a node index");
+  for (int i = 0; i < nodes; ++i) {
+    const contact::SpaceBoxNode& n = B.nodes[static_cast<std::size_t>(i)];
+    for (int ch : n.child)
+      if (ch != -1 && (ch <= i || ch >= nodes))
+        throw InputError(where, "box node " + std::to_string(i) + " has child " + std::to_string(ch),
+                         "-1 or a later node index");
+    if (n.first < 0 || n.count < 0 || static_cast<std::size_t>(n.first) + static_cast<std::size_t>(n.count) > nf)
+      throw InputError(where, "box node " + std::to_string(i) + " lists facets out of range", "within the facets");
+  }
+  const contact::CondensedWall& w = c.wall;
+  if (static_cast<std::size_t>(w.lumen_vertex_count) != nv) mismatch(where, "wall.lumen_vertex_count", static_cast<std::size_t>(w.lumen_vertex_count), nv);
+  if (w.vertex_compliance.size() != nv) mismatch(where, "wall.vertex_compliance", w.vertex_compliance.size(), nv);
+  if (w.thickness.size() != nv) mismatch(where, "wall.thickness", w.thickness.size(), nv);
+  if (w.vertex_position.size() != nv) mismatch(where, "wall.vertex_position", w.vertex_position.size(), nv);
+  if (w.vertex_normal.size() != nv) mismatch(where, "wall.vertex_normal", w.vertex_normal.size(), nv);
+  if (w.vertex_normal_compliance.size() != nv)
+    mismatch(where, "wall.vertex_normal_compliance", w.vertex_normal_compliance.size(), nv);
+  if (w.edge_compliance.size() != ne) mismatch(where, "wall.edge_compliance", w.edge_compliance.size(), ne);
+  if (w.edge_normal_compliance.size() != ne)
+    mismatch(where, "wall.edge_normal_compliance", w.edge_normal_compliance.size(), ne);
+}
+
+Model make_model(std::shared_ptr<const anatomy::AnatomyModel> anatomy, const guidewire::DeviceParams& device,
+                 const ModelParams& params) {
+  check_model_inputs(anatomy, device, params);
+  ContactBake c = bake_contact(*anatomy, params.box_leaf_size, nullptr);
+  return make_model(std::move(anatomy), device, params, std::move(c));
+}
+
+Model make_model(std::shared_ptr<const anatomy::AnatomyModel> anatomy, const guidewire::DeviceParams& device,
+                 const ModelParams& params, ContactBake contact, std::vector<ModelPhase>* phases) {
+  check_model_inputs(anatomy, device, params);
+  check_contact_bake(contact, *anatomy, params.box_leaf_size, "make_model: contact");
+  PhaseTimer timer(phases, "rod and coupling");
+  const Eigen::Vector3d dir = anatomy->entry_direction;
   Model m;
   m.anatomy = anatomy;
   m.device = device;
@@ -69,18 +198,9 @@ Model make_model(std::shared_ptr<const anatomy::AnatomyModel> anatomy, const gui
   sheath.direction = dir.normalized();
   sheath.up = perpendicular(sheath.direction);
   m.rod = guidewire::make_rod_model(device, params.rod_nodes, params.dt, sheath);
-
-  // Broad phase: one box tree per centerline branch (seed 1 II.B), each facet
-  // labelled with the branch of its centroid's nearest centerline point.
-  const anatomy::TriangleMesh& lumen = anatomy->lumen;
-  m.facet_branch.resize(lumen.facets.size());
-  for (size_t f = 0; f < lumen.facets.size(); ++f) {
-    const auto& F = lumen.facets[f];
-    const Eigen::Vector3d c = (lumen.vertices[F[0]] + lumen.vertices[F[1]] + lumen.vertices[F[2]]) / 3.0;
-    m.facet_branch[f] = std::max(0, anatomy->centerline_lookup->nearest(c).branch);
-  }
-  m.boxes = contact::build_space_boxes(lumen.vertices, lumen.facets, m.facet_branch, params.box_leaf_size);
-  m.wall = contact::condense_wall(anatomy->wall, anatomy->topology);
+  m.facet_branch = std::move(contact.facet_branch);
+  m.boxes = std::move(contact.boxes);
+  m.wall = std::move(contact.wall);
   return m;
 }
 

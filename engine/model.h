@@ -8,6 +8,8 @@
 #pragma once
 
 #include <memory>
+#include <string>
+#include <vector>
 
 #include "engine/anatomy/bake.h"
 #include "engine/contact/broad_phase.h"
@@ -47,9 +49,50 @@ struct Model {
   ModelParams params;
 };
 
+// The contact bake products of make_model: deterministic functions of the
+// anatomy (lumen, centerline, wall, topology) and ModelParams::box_leaf_size
+// only, and nearly all of make_model's cost (condense_wall). model_cache.h
+// stores them on disk.
+struct ContactBake {
+  std::vector<int> facet_branch;  // Model::facet_branch
+  contact::SpaceBoxes boxes;      // Model::boxes
+  contact::CondensedWall wall;    // Model::wall
+};
+
+// Wall and CPU (process) time of one part of make_model.
+struct ModelPhase {
+  std::string name;
+  double seconds = 0.0;
+  double cpu_seconds = 0.0;
+};
+
 // Throws endo::InputError for a null/unfinished anatomy (no lookup), bad device
 // parameters, bad step parameters, or a coupling stiffness above the bound.
+// Cheap: make_model calls it before any bake work.
+void check_model_inputs(const std::shared_ptr<const anatomy::AnatomyModel>& anatomy,
+                        const guidewire::DeviceParams& device, const ModelParams& params);
+
+// Facet → branch labels, the space boxes and the condensed wall of `anatomy`
+// (allocates, may throw InputError from condense_wall). Appends the time of
+// each part to `phases` when given.
+ContactBake bake_contact(const anatomy::AnatomyModel& anatomy, int box_leaf_size,
+                         std::vector<ModelPhase>* phases = nullptr);
+
+// Throws InputError when `contact` does not fit `anatomy` (array sizes, index
+// ranges): a guard for products loaded from a file. `where` names the source.
+void check_contact_bake(const ContactBake& contact, const anatomy::AnatomyModel& anatomy, int box_leaf_size,
+                        const std::string& where);
+
+// check_model_inputs, bake_contact, then the rest of the Model (rod, coupling
+// stiffness). Throws what those throw.
 Model make_model(std::shared_ptr<const anatomy::AnatomyModel> anatomy, const guidewire::DeviceParams& device,
                  const ModelParams& params = {});
+
+// The same Model from contact bake products made earlier for this anatomy and
+// params.box_leaf_size (bake_contact, or load_contact_bake of model_cache.h):
+// bit-identical in behaviour to make_model(anatomy, device, params). Checks
+// the inputs and check_contact_bake(contact, …, "make_model: contact").
+Model make_model(std::shared_ptr<const anatomy::AnatomyModel> anatomy, const guidewire::DeviceParams& device,
+                 const ModelParams& params, ContactBake contact, std::vector<ModelPhase>* phases = nullptr);
 
 }  // namespace endo

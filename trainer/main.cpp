@@ -119,6 +119,21 @@ std::string bar(double fraction, int width = 28) {
 }
 
 // The bake's stages: "[3/9] ######..... wall 2.41 s <detail>".
+// The start of a session (build_scenario_model): a contact cache warning, and
+// where the time went.
+void print_model_start(const endo::trainer::ScenarioModel& sm) {
+  if (!sm.model_cache.warning.empty()) std::fprintf(stderr, "warning: %s\n", sm.model_cache.warning.c_str());
+  double total = 0.0;
+  std::string parts;
+  for (const endo::ModelPhase& p : sm.phases) {
+    total += p.seconds;
+    char buf[128];
+    std::snprintf(buf, sizeof buf, "%s%s %.2f s", parts.empty() ? "" : ", ", p.name.c_str(), p.seconds);
+    parts += buf;
+  }
+  std::fprintf(stderr, "model start: %.2f s (%s)\n", total, parts.c_str());
+}
+
 std::function<void(const BakeStage&, int, int, bool)> bake_progress_printer() {
   const bool tty = stderr_is_tty();
   return [tty](const BakeStage& stage, int index, int count, bool done) {
@@ -661,7 +676,10 @@ int run_command(const std::vector<std::string>& args) {
   const ScenarioModel sm = build_scenario_model(scenario, mo);
   std::fprintf(stderr, "model: %d rod nodes, working length %.0f mm, %zu lumen facets, %zu wall tets%s\n",
                sm.model->params.rod_nodes, sm.working_length * 1e3, sm.bake.model->lumen.facets.size(),
-               sm.bake.model->wall.tets.size(), sm.bake.from_cache ? " (anatomy from cache)" : "");
+               sm.bake.model->wall.tets.size(),
+               sm.bake.from_cache ? (sm.model_cache.from_cache ? " (anatomy and contact from cache)" : " (anatomy from cache)")
+                                  : "");
+  print_model_start(sm);
 
   std::unique_ptr<Autopilot> pilot;
   if (autopilot) pilot = std::make_unique<Autopilot>(*sm.model, sm.scenario, static_cast<std::size_t>(target));
@@ -842,6 +860,7 @@ int replay_command(const std::vector<std::string>& args) {
   mo.cache_dir = cache_dir;
   mo.bake_progress = bake_progress_printer();
   const ScenarioModel sm = build_scenario_model(scenario, mo);
+  print_model_start(sm);
   std::fprintf(stderr, "replay: session %lld, %zu samples (%s, %s)\n", static_cast<long long>(info.id), recorded.size(),
                info.input_source.c_str(), session_status_name(info.status));
   const auto t0 = std::chrono::steady_clock::now();

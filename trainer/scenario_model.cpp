@@ -2,12 +2,34 @@
 
 #include <algorithm>
 #include <chrono>
+#include <ctime>
 #include <filesystem>
 
 #include "engine/error.h"
 #include "engine/guidewire/device.h"
 
 namespace endo::trainer {
+
+namespace {
+
+double cpu_now() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
+
+struct Lap {
+  std::vector<ModelPhase>& phases;
+  std::chrono::steady_clock::time_point t0 = std::chrono::steady_clock::now();
+  double c0 = cpu_now();
+  void operator()(const char* name) {
+    phases.push_back({name, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), cpu_now() - c0});
+    t0 = std::chrono::steady_clock::now();
+    c0 = cpu_now();
+  }
+};
+
+}  // namespace
 
 double centerline_path_length(const anatomy::CenterlineGraph& graph, const anatomy::CenterlineLookup& lookup,
                               const Eigen::Vector3d& point) {
@@ -32,12 +54,14 @@ double centerline_path_length(const anatomy::CenterlineGraph& graph, const anato
 ScenarioModel build_scenario_model(const Scenario& scenario, const ScenarioModelOptions& options) {
   ScenarioModel out;
   out.scenario = scenario;
+  Lap lap{out.phases};
 
   anatomy::BakeOptions bo;
   bo.cache_dir = options.cache_dir;
   bo.progress = options.bake_progress;
   out.bake = anatomy::bake_anatomy(scenario.anatomy, scenario.bake, bo);
   const anatomy::AnatomyModel& a = *out.bake.model;
+  lap(out.bake.from_cache ? "anatomy (from cache)" : "anatomy (baked)");
 
   std::string dir = options.devices_dir;
   if (dir.empty())
@@ -45,6 +69,7 @@ ScenarioModel build_scenario_model(const Scenario& scenario, const ScenarioModel
   guidewire::DeviceParams device = guidewire::load_device_preset_by_name(dir, scenario.device_preset);
   if (!scenario.device_overrides.empty())
     device = guidewire::apply_device_overrides(device, scenario.device_overrides, scenario.path + ": device.overrides");
+  lap("device preset");
 
   double farthest = 0.0;
   for (const ScenarioTarget& t : scenario.targets) {
@@ -59,12 +84,14 @@ ScenarioModel build_scenario_model(const Scenario& scenario, const ScenarioModel
                                                      std::to_string(device.tip_length * 1e3) + " mm)");
   device.length = out.working_length;
   out.device = device;
+  lap("target paths");
 
   ModelParams mp = options.model;
   mp.rod_nodes = options.rod_nodes;
   const auto t0 = std::chrono::steady_clock::now();
-  out.model = std::make_shared<const Model>(make_model(out.bake.model, device, mp));
+  out.model = std::make_shared<const Model>(make_model_cached(out.bake.model, device, mp, options.cache_dir, &out.model_cache));
   out.model_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  out.phases.insert(out.phases.end(), out.model_cache.phases.begin(), out.model_cache.phases.end());
   return out;
 }
 

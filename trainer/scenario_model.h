@@ -22,12 +22,15 @@
 
 #include "engine/anatomy/bake.h"
 #include "engine/model.h"
+#include "engine/model_cache.h"
 #include "trainer/scenario.h"
 
 namespace endo::trainer {
 
 struct ScenarioModelOptions {
-  std::string cache_dir = "out/cache";   // bake cache; "" disables it
+  // Bake cache (anatomy-<hash>.bin) and contact cache (contact-<hash>.bin,
+  // engine/model_cache.h: the condensed wall and space boxes); "" disables both.
+  std::string cache_dir = "out/cache";
   // Folder of the device presets; "" = "<scenario folder>/../assets/devices".
   std::string devices_dir;
   int rod_nodes = 200;
@@ -43,7 +46,11 @@ struct ScenarioModel {
   double working_length = 0.0;           // m
   std::vector<double> target_path_length;  // m, entry → target along the centerline, per target
   std::shared_ptr<const Model> model;
-  double model_seconds = 0.0;            // make_model's wall time (contact bake products)
+  double model_seconds = 0.0;            // make_model's wall time (contact bake products or their cache)
+  ModelCacheInfo model_cache;            // contact cache entry, from_cache, warning, make_model's phases
+  // Wall and CPU time of each part of the start: "anatomy" (bake or cache
+  // load), "device preset", "target paths", then make_model's phases.
+  std::vector<ModelPhase> phases;
 };
 
 // Centerline distance (m) from the entry (the start of the root branch) to the
