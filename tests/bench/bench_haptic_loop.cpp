@@ -4,15 +4,23 @@
 // late by more than 1 ms"), plus micro-benchmarks of the state exchange.
 //
 // Usage: bench_haptic_loop [--duration_s=20] [--rate_hz=1000] [--load=1]
-//                          [--cpu=1] [--fifo_priority=80] [--work_us=0]
-//                          [google-benchmark flags]
+//                          [--cpu=1] [--fifo_priority=80] [--step=renal]
+//                          [--work_us=0] [google-benchmark flags]
 // The soak is one benchmark iteration; its counters and a printed report give
 // the percentiles (from the loop's fixed-bucket histograms: values are bucket
 // upper edges, <= 3.1 % above the truth) and the overruns. Timing is measured
 // here, never asserted in a unit test.
 //
-// Header-only use of haptics/ (loop.h, exchange.h, histogram.h) because the
-// bench targets link endo_engine and benchmark only.
+// --step=renal (default): every tick is the real haptic pipeline
+// (haptics/pipeline.h: mailbox, device read, trainer::HapticStepper →
+// endo::step, force safety, device write, snapshot and sample ring) on the
+// small renal phantom of tests/step/step_fixtures.h with the 200-node 0.4 m
+// wire of bench_step.cpp, driven by a scripted coaxial device: pushed to
+// 300 mm at 20 mm/s (15 s; past ~255 mm the tip meets the capped end of the
+// branch and the wire buckles along the wall, tens of nodes in contact), then
+// ±0.5 mm triangle at 1 Hz around 300 mm to the end. A session thread drains
+// the sample ring as trainer/session does. --step=none: a trivial tick
+// spending --work_us of real time (the loop's own overhead).
 #include <benchmark/benchmark.h>
 #include <pthread.h>
 #include <sched.h>
@@ -29,8 +37,13 @@
 #include <vector>
 
 #include "haptics/exchange.h"
+#include "haptics/force_safety.h"
 #include "haptics/histogram.h"
 #include "haptics/loop.h"
+#include "haptics/pipeline.h"
+#include "haptics/scripted_device.h"
+#include "tests/step/step_fixtures.h"
+#include "trainer/haptic_stepper.h"
 
 namespace eh = endo::haptics;
 
@@ -43,7 +56,58 @@ struct Options {
   int cpu = 1;
   int fifo_priority = 80;
   double work_us = 0.0;
+  std::string step = "renal";
 } g_opt;
+
+// The real step, counting its contacts and faults (read after the loop stops).
+class CountingStepper final : public eh::Stepper {
+ public:
+  explicit CountingStepper(const endo::Model& model) : inner_(model) {}
+  eh::HapticOutput step(const eh::HapticInput& input) noexcept override {
+    const eh::HapticOutput out = inner_.step(input);
+    const int c = inner_.last().contact_count;
+    contacts_sum += c;
+    contacts_max = std::max(contacts_max, c);
+    if (input.device.insertion_m >= 0.2995) {  // pressed into the branch (the oscillation phase)
+      pressed_steps += 1;
+      pressed_contacts_sum += c;
+      pressed_contacts_min = std::min(pressed_contacts_min, c);
+    }
+    faults += out.faults != 0 ? 1 : 0;
+    return out;
+  }
+  const endo::State& state() const { return inner_.state(); }
+  long contacts_sum = 0, pressed_steps = 0, pressed_contacts_sum = 0, faults = 0;
+  int contacts_max = 0, pressed_contacts_min = 1 << 30;
+
+ private:
+  endo::trainer::HapticStepper inner_;
+};
+
+const endo::Model& model200() {
+  static const endo::Model model = [] {
+    endo::ModelParams mp;
+    mp.rod_nodes = 200;
+    return endo::make_model(endo::step_testing::renal_anatomy(), endo::step_testing::test_wire(0.4), mp);
+  }();
+  return model;
+}
+
+// 0 → 300 mm in 15 s, then a ±0.5 mm triangle at 1 Hz around 300 mm.
+eh::Script pressed_script(double duration_s) {
+  eh::Script sc;
+  sc.kind = eh::DeviceKind::Coaxial2Dof;
+  auto key = [&](double t, double mm) {
+    eh::ScriptKey k;
+    k.t_s = t;
+    k.pose.insertion_m = mm * 1e-3;
+    sc.keys.push_back(k);
+  };
+  key(0.0, 0.0);
+  key(15.0, 300.0);
+  for (double t = 15.25, sgn = 1.0; t < duration_s + 1.0; t += 0.5, sgn = -sgn) key(t, 300.0 + 0.5 * sgn);
+  return sc;
+}
 
 // Spends `work_ns` of real time per tick (stand-in for the physics step) and
 // publishes a small snapshot, as the pipeline does.
@@ -85,8 +149,24 @@ void load_thread(std::atomic<bool>& stop, int cpu) {
 double us(std::int64_t ns) { return static_cast<double>(ns) * 1e-3; }
 
 void BM_HapticLoopSoak(benchmark::State& state) {
+  const bool real = g_opt.step == "renal";
+  if (real) model200();  // baked before the loop starts
   for (auto _ : state) {
-    WorkTick tick(static_cast<std::int64_t>(g_opt.work_us * 1e3));
+    WorkTick work(static_cast<std::int64_t>(g_opt.work_us * 1e3));
+    // The real pipeline (--step=renal).
+    const double period_s = 1.0 / g_opt.rate_hz;
+    eh::ScriptedDevice device(pressed_script(g_opt.duration_s), period_s);
+    CountingStepper stepper(model200());
+    eh::ForceSafety safety(device.spec(), eh::ForceLimits{}, period_s);
+    eh::TripleBuffer<eh::HapticSample> snapshots;
+    eh::SampleRing samples;
+    eh::CommandMailbox commands;
+    eh::HapticPipeline pipeline(device, stepper, safety, snapshots, samples, commands);
+    if (real) {
+      device.open();
+      commands.try_push(eh::Command{eh::CommandKind::EngageForces});
+    }
+    eh::Tickable& tick = real ? static_cast<eh::Tickable&>(pipeline) : static_cast<eh::Tickable&>(work);
     eh::MonotonicClock clock(100'000);
     eh::LoopConfig cfg;
     cfg.rate_hz = g_opt.rate_hz;
@@ -106,7 +186,11 @@ void BM_HapticLoopSoak(benchmark::State& state) {
     while (std::chrono::steady_clock::now() < end) {
       std::this_thread::sleep_for(std::chrono::milliseconds(100));
       while (loop.events().try_pop(ev)) events.push_back(ev);
-      tick.snapshots.update();  // a reader, as the visual thread
+      work.snapshots.update();  // a reader, as the visual thread
+      eh::HapticSample sample;
+      while (samples.try_pop(sample)) {
+      }  // the session thread's drain
+      snapshots.update();
     }
     loop.stop();
     while (loop.events().try_pop(ev)) events.push_back(ev);
@@ -129,8 +213,22 @@ void BM_HapticLoopSoak(benchmark::State& state) {
     state.counters["fifo"] = st.fifo ? 1 : 0;
     state.counters["pinned"] = st.pinned ? 1 : 0;
 
-    std::printf("\nhaptic loop soak: %.0f Hz for %.1f s, load thread %s, work %.0f us/step\n", g_opt.rate_hz,
-                g_opt.duration_s, g_opt.load ? "on" : "off", g_opt.work_us);
+    if (real) {
+      state.counters["contacts_mean"] = static_cast<double>(stepper.contacts_sum) / static_cast<double>(std::max<std::uint64_t>(r.steps, 1));
+      state.counters["contacts_max"] = stepper.contacts_max;
+      state.counters["pressed_contacts_mean"] = stepper.pressed_steps ? static_cast<double>(stepper.pressed_contacts_sum) / static_cast<double>(stepper.pressed_steps) : 0.0;
+      state.counters["stepper_fault_steps"] = static_cast<double>(stepper.faults);
+    }
+    std::printf("\nhaptic loop soak: %.0f Hz for %.1f s, load thread %s, tick %s\n", g_opt.rate_hz, g_opt.duration_s,
+                g_opt.load ? "on" : "off",
+                real ? "real pipeline + endo::step (small renal phantom, 200-node wire, pressed into the branch)"
+                     : (std::to_string(g_opt.work_us) + " us of spinning").c_str());
+    if (real)
+      std::printf("  contacts per step: mean %.1f, max %d; pressed phase (%ld steps): mean %.1f, min %d; steps with a stepper fault %ld\n",
+                  static_cast<double>(stepper.contacts_sum) / static_cast<double>(std::max<std::uint64_t>(r.steps, 1)),
+                  stepper.contacts_max, stepper.pressed_steps,
+                  stepper.pressed_steps ? static_cast<double>(stepper.pressed_contacts_sum) / static_cast<double>(stepper.pressed_steps) : 0.0,
+                  stepper.pressed_steps ? stepper.pressed_contacts_min : 0, stepper.faults);
     std::printf("  realtime: timer slack %s, SCHED_FIFO %s, pinned to CPU %d %s\n", st.timer_slack_set ? "1 ns" : "unset",
                 st.fifo ? "yes" : "no", g_opt.cpu, st.pinned ? "yes" : "no");
     if (st.warnings[0]) std::printf("  warnings: %s\n", st.warnings);
@@ -211,10 +309,12 @@ int main(int argc, char** argv) {
     else if (take(argv[i], "--cpu", v)) g_opt.cpu = std::atoi(v.c_str());
     else if (take(argv[i], "--fifo_priority", v)) g_opt.fifo_priority = std::atoi(v.c_str());
     else if (take(argv[i], "--work_us", v)) g_opt.work_us = std::atof(v.c_str());
+    else if (take(argv[i], "--step", v)) g_opt.step = v;
     else rest.push_back(argv[i]);
   }
-  if (!(g_opt.duration_s > 0) || !(g_opt.rate_hz > 0) || g_opt.work_us < 0) {
-    std::fprintf(stderr, "bench_haptic_loop: bad --duration_s / --rate_hz / --work_us\n");
+  if (!(g_opt.duration_s > 0) || !(g_opt.rate_hz > 0) || g_opt.work_us < 0 ||
+      (g_opt.step != "renal" && g_opt.step != "none")) {
+    std::fprintf(stderr, "bench_haptic_loop: bad --duration_s / --rate_hz / --work_us / --step (renal|none)\n");
     return 2;
   }
   int n = static_cast<int>(rest.size());
