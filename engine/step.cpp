@@ -63,12 +63,18 @@ bool wall_stage(const Model& m, State& s, size_t k, guidewire::ContactSet& cs) {
 
 // (b, c) (rod.x, proxies, wall) => proxies, tracked, wall_contacts, in_contact, cs:
 // every tracked node's proxy and contact spring (step.h). Returns the contact count.
+// The collision data of the step's start are in the *_start arrays
+// (begin_collision): each node's proxy is copied from there and updated in
+// place, and every node's wall contact is written afresh (drop_contact or
+// contact_response), so the start data survive for the contact correction.
 int collide(const Model& m, State& s, int held, guidewire::ContactSet& cs) {
   const anatomy::AnatomyModel& a = *m.anatomy;
   cs.clear();
   int contacts = 0;
   const double max_penetration = kMaxPenetrationFraction * m.boxes.scale;
   for (size_t k = 0; k < s.proxies.size(); ++k) {
+    s.proxies[k] = s.proxies_start[k];
+    s.tracked[k] = s.tracked_start[k];
     if (static_cast<int>(k) < held) {  // in the sheath: prescribed, not tracked
       s.tracked[k] = 0;
       drop_contact(s, k);
@@ -104,19 +110,24 @@ int collide(const Model& m, State& s, int held, guidewire::ContactSet& cs) {
   return contacts;
 }
 
-void save_collision_state(State& s) {
-  std::copy(s.proxies.begin(), s.proxies.end(), s.proxies_start.begin());
-  std::copy(s.tracked.begin(), s.tracked.end(), s.tracked_start.begin());
-  std::copy(s.in_contact.begin(), s.in_contact.end(), s.in_contact_start.begin());
-  std::copy(s.wall_contacts.begin(), s.wall_contacts.end(), s.wall_contacts_start.begin());
+// The collision stage's data at the start of the step move to the *_start
+// arrays (vector swaps: no copy, no allocation); collide() reads the proxies
+// and tracked flags from there and rewrites every entry of the live arrays.
+void begin_collision(State& s) {
+  std::swap(s.proxies, s.proxies_start);
+  std::swap(s.tracked, s.tracked_start);
+  std::swap(s.in_contact, s.in_contact_start);
+  std::swap(s.wall_contacts, s.wall_contacts_start);
   s.faults_start = s.faults;
 }
 
+// Back to the start of the step (the contact correction redoes it): the start
+// data return to the live arrays, as before begin_collision.
 void restore_collision_state(State& s) {
-  std::copy(s.proxies_start.begin(), s.proxies_start.end(), s.proxies.begin());
-  std::copy(s.tracked_start.begin(), s.tracked_start.end(), s.tracked.begin());
-  std::copy(s.in_contact_start.begin(), s.in_contact_start.end(), s.in_contact.begin());
-  std::copy(s.wall_contacts_start.begin(), s.wall_contacts_start.end(), s.wall_contacts.begin());
+  std::swap(s.proxies, s.proxies_start);
+  std::swap(s.tracked, s.tracked_start);
+  std::swap(s.in_contact, s.in_contact_start);
+  std::swap(s.wall_contacts, s.wall_contacts_start);
   s.faults = s.faults_start;
 }
 
@@ -232,7 +243,7 @@ Output step(const Model& m, State& s, const Input& in) noexcept {
   // (b, c) (rod.x, proxies, wall) => proxies, wall_contacts, contacts_predicted:
   // the contacts where the step put the rod.
   const int held = guidewire::sheath_held_nodes(m.rod, guidewire::clamp_insertion(m.rod, in.insertion_m));
-  save_collision_state(s);
+  begin_collision(s);
   int contacts = collide(m, s, held, s.contacts_predicted);
 
   // Contact correction (step.h): where the contact set the rod step loaded
@@ -256,6 +267,7 @@ Output step(const Model& m, State& s, const Input& in) noexcept {
       grading_stage(m, s, out);
       return out;
     }
+    begin_collision(s);
     contacts = collide(m, s, held, s.contacts_predicted);
   }
   std::swap(s.contacts, s.contacts_predicted);  // the next step's loaded set (no allocation)

@@ -180,15 +180,17 @@ bool leaves_into_lumen(const anatomy::Topology& topo, const std::vector<anatomy:
 
 // Contact direction and penetration from the SSP, the HIP and the element
 // (penetration |HIP − SSP| unless the motion leaves the SSP into the lumen).
-void finish_contact(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, Proxy& p) {
-  const Vec3 pn = element_pseudonormal(topo, v, p.kind, p.element);
+// `known_not_leaving`: the caller has just found leaves_into_lumen false for
+// this very element and motion (the test is not repeated).
+void finish_contact(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, Proxy& p,
+                    bool known_not_leaving = false) {
   const Vec3 d = p.hip - p.ssp;
   const double len = d.norm();
-  if (len > 0.0 && !leaves_into_lumen(topo, v, p.kind, p.element, d)) {
+  if (len > 0.0 && (known_not_leaving || !leaves_into_lumen(topo, v, p.kind, p.element, d))) {
     p.normal = d / len;
     p.penetration = len;
   } else {
-    p.normal = pn;
+    p.normal = element_pseudonormal(topo, v, p.kind, p.element);
     p.penetration = 0.0;
   }
 }
@@ -258,7 +260,9 @@ bool leaves_into_lumen(const anatomy::Topology& topo, const std::vector<anatomy:
       const Vec3 n = facet_unit_normal(topo, v, element);
       if (!(n.dot(d) < 0.0)) return false;
       for (int g : topo.facet_neighbors[sz(element)]) {
-        if (g >= 0 && folded(topo, v, element, g) && !(facet_unit_normal(topo, v, g).dot(d) < 0.0)) return false;
+        if (g < 0) continue;
+        const Vec3 ng = facet_unit_normal(topo, v, g);
+        if (is_fold(n, ng) && !(ng.dot(d) < 0.0)) return false;
       }
       return true;
     }
@@ -426,7 +430,7 @@ ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<an
   if (leaves_into_lumen(topology, lumen_vertices, proxy.kind, proxy.element, hip - proxy.ssp)) {
     return ProxyStatus::NeedsBroadPhase;
   }
-  finish_contact(topology, lumen_vertices, proxy);
+  finish_contact(topology, lumen_vertices, proxy, /*known_not_leaving=*/true);
   return ProxyStatus::Contact;
 }
 

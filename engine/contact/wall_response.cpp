@@ -16,15 +16,6 @@ namespace {
 
 size_t sz(int i) { return static_cast<size_t>(i); }
 
-// C_ij: displacement of lumen vertex i per unit force at lumen vertex j, for
-// i, j vertices of facet f.
-Mat3 block(const CondensedWall& wall, const anatomy::Topology& lumen, int f, int i, int j) {
-  if (i == j) return wall.vertex_compliance[sz(i)];
-  const int e = lumen.edge_of_facet(f, i, j);
-  const Mat3& c = wall.edge_compliance[sz(e)];  // displacement of min per force at max
-  return i < j ? c : Mat3(c.transpose());
-}
-
 }  // namespace
 
 CondensedWall condense_wall(const anatomy::WallMesh& wall, const anatomy::Topology& lumen) {
@@ -102,26 +93,57 @@ CondensedWall condense_wall(const anatomy::WallMesh& wall, const anatomy::Topolo
 
 namespace {
 
-// a_ij for vertices i, j of facet f.
-double normal_block(const CondensedWall& wall, const anatomy::Topology& lumen, int f, int i, int j) {
-  if (i == j) return wall.vertex_normal_compliance[sz(i)];
-  return wall.edge_normal_compliance[sz(lumen.edge_of_facet(f, i, j))];
+// The lumen edge of facet f joining its local vertices i ≠ j (Topology: edge
+// k joins local vertex k and k + 1, so {0,1} → 0, {1,2} → 1, {2,0} → 2).
+int local_edge_of(const anatomy::Topology& lumen, int f, int i, int j) {
+  const int lo = std::min(i, j), hi = std::max(i, j);
+  return lumen.facet_edges[sz(f)][sz(hi - lo == 2 ? 2 : lo)];
+}
+
+// C_ij: displacement of lumen vertex t[li] per unit force at lumen vertex
+// t[lj], for the local vertices li, lj of facet f (t its vertices).
+Mat3 block(const CondensedWall& wall, const anatomy::Topology& lumen, int f, int li, int lj) {
+  const anatomy::Facet& t = lumen.facet_vertices[sz(f)];
+  const int i = t[sz(li)], j = t[sz(lj)];
+  if (li == lj) return wall.vertex_compliance[sz(i)];
+  const Mat3& c = wall.edge_compliance[sz(local_edge_of(lumen, f, li, lj))];  // displacement of min per force at max
+  return i < j ? c : Mat3(c.transpose());
+}
+
+// a_ij for the local vertices i, j of facet f, all nine at once (symmetric:
+// a_ab = ν_aᵀ C_ab ν_b = ν_bᵀ C_ba ν_a).
+struct FacetNormalBlocks {
+  double a[3][3];
+};
+FacetNormalBlocks facet_normal_blocks(const CondensedWall& wall, const anatomy::Topology& lumen, int f) {
+  const anatomy::Facet& t = lumen.facet_vertices[sz(f)];
+  const auto& fe = lumen.facet_edges[sz(f)];
+  FacetNormalBlocks b;
+  for (int i = 0; i < 3; ++i) b.a[i][i] = wall.vertex_normal_compliance[sz(t[sz(i)])];
+  b.a[0][1] = b.a[1][0] = wall.edge_normal_compliance[sz(fe[0])];
+  b.a[1][2] = b.a[2][1] = wall.edge_normal_compliance[sz(fe[1])];
+  b.a[2][0] = b.a[0][2] = wall.edge_normal_compliance[sz(fe[2])];
+  return b;
+}
+
+// c(w) = Σ_ij w_i w_j a_ij, terms with a zero weight left out.
+double compliance_of(const FacetNormalBlocks& b, const std::array<double, 3>& w) {
+  double c = 0.0;
+  for (int i = 0; i < 3; ++i) {
+    if (w[sz(i)] == 0.0) continue;
+    for (int j = 0; j < 3; ++j) {
+      if (w[sz(j)] == 0.0) continue;
+      c += w[sz(i)] * w[sz(j)] * b.a[i][j];
+    }
+  }
+  return c;
 }
 
 }  // namespace
 
 double contact_compliance(const CondensedWall& wall, const anatomy::Topology& lumen, int facet,
                           const std::array<double, 3>& weights) {
-  const anatomy::Facet& t = lumen.facet_vertices[sz(facet)];
-  double c = 0.0;
-  for (int i = 0; i < 3; ++i) {
-    if (weights[sz(i)] == 0.0) continue;
-    for (int j = 0; j < 3; ++j) {
-      if (weights[sz(j)] == 0.0) continue;
-      c += weights[sz(i)] * weights[sz(j)] * normal_block(wall, lumen, facet, t[sz(i)], t[sz(j)]);
-    }
-  }
-  return c;
+  return compliance_of(facet_normal_blocks(wall, lumen, facet), weights);
 }
 
 double wall_energy(double k_w, double thickness, const WallLaw& law, double delta) {
@@ -145,18 +167,22 @@ BisectionResult bisect_contact(double k_c, double penetration, double k_w, doubl
     return r;
   }
   // g(δ) = k_c (p − δ) − f_w(δ) is strictly decreasing, g(0) > 0 ≥ g(p).
+  // The halving is written without a branch on the sign of g (which is
+  // unpredictable: it would cost a mispredicted jump per halving), and with
+  // the law chosen once outside the loop; the arithmetic is wall_reaction's.
   double lo = 0.0;
   double hi = penetration;
   int it = 0;
+  const bool linear = !(law.beta > 1e-12) || !(thickness > 0.0);
+  const double kw_tau = linear ? 0.0 : k_w * (thickness / law.beta);
   while (it < params.max_iterations) {
     ++it;
     const double mid = 0.5 * (lo + hi);
-    const double g = k_c * (penetration - mid) - wall_reaction(k_w, thickness, law, mid);
-    if (g > 0.0) {
-      lo = mid;
-    } else {
-      hi = mid;
-    }
+    const double fw = linear ? k_w * mid : kw_tau * std::expm1(law.beta * mid / thickness);
+    const double g = k_c * (penetration - mid) - fw;
+    const bool below = g > 0.0;
+    lo = below ? mid : lo;
+    hi = below ? hi : mid;
     if (hi - lo <= params.relative_tolerance * hi) {
       r.converged = true;
       break;
@@ -176,7 +202,8 @@ Vec3 contact_response(const CondensedWall& wall, const anatomy::Topology& lumen,
   const Vec3& n = proxy.normal;
   const int f = proxy.facet;
   const std::array<double, 3>& w = proxy.weights;
-  const double c = contact_compliance(wall, lumen, f, w);
+  const FacetNormalBlocks a = facet_normal_blocks(wall, lumen, f);
+  const double c = compliance_of(a, w);
   if (!(c > 0.0) || !std::isfinite(c)) return Vec3::Zero();
   const double k_w = 1.0 / c;
   const anatomy::Facet& t = lumen.facet_vertices[sz(f)];
@@ -199,7 +226,7 @@ Vec3 contact_response(const CondensedWall& wall, const anatomy::Topology& lumen,
       Vec3 grad_t = Vec3::Zero();
       for (int i = 0; i < 3; ++i) {
         double dc = 0.0;
-        for (int j = 0; j < 3; ++j) dc += 2.0 * normal_block(wall, lumen, f, t[sz(i)], t[sz(j)]) * w[sz(j)];
+        for (int j = 0; j < 3; ++j) dc += 2.0 * a.a[i][j] * w[sz(j)];
         grad_c += dc * grad[sz(i)];
         grad_t += wall.thickness[sz(t[sz(i)])] * grad[sz(i)];
       }
@@ -235,7 +262,7 @@ Vec3 contact_response(const CondensedWall& wall, const anatomy::Topology& lumen,
     Vec3 u = Vec3::Zero();
     for (int j = 0; j < 3; ++j) {
       if (w[sz(j)] == 0.0) continue;
-      u += w[sz(j)] * (block(wall, lumen, f, t[sz(i)], t[sz(j)]) * wall.vertex_normal[sz(t[sz(j)])]);
+      u += w[sz(j)] * (block(wall, lumen, f, i, j) * wall.vertex_normal[sz(t[sz(j)])]);
     }
     out.displacement[sz(i)] = scale * u;
   }

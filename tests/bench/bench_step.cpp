@@ -12,6 +12,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <ctime>
 #include <vector>
 
@@ -84,6 +85,7 @@ void BM_StepRenal200NodesPressedIntoBranch(benchmark::State& bs) {
     return st;
   }();
   const std::int64_t faults0 = s.faults.total();
+  const std::int64_t corrections0 = s.corrections;
   std::vector<double> us;
   std::vector<double> cpu;  // this thread's CPU time per step: robust to a shared, loaded machine
   us.reserve(static_cast<size_t>(bs.max_iterations));
@@ -112,8 +114,81 @@ void BM_StepRenal200NodesPressedIntoBranch(benchmark::State& bs) {
   bs.counters["cpu_p50_us"] = percentile(cpu, 0.50);
   bs.counters["cpu_p99_us"] = percentile(cpu, 0.99);
   bs.counters["faults"] = static_cast<double>(s.faults.total() - faults0);
+  bs.counters["corrections_per_step"] = static_cast<double>(s.corrections - corrections0) / static_cast<double>(us.size());
 }
-BENCHMARK(BM_StepRenal200NodesPressedIntoBranch)->Unit(benchmark::kMicrosecond)->Iterations(5000);
+// Where the pressed step's time goes: before each step, the rod stage alone
+// (rod_step from a copy of the step's start state with the same loaded contact
+// set: the step's stage (a) exactly, deterministic) and the same rod step with
+// no contact set; then the whole step. contact side = step − rod stage (the
+// collision walk, the wall response, the contact correction's check and its
+// rare re-solve, friction, feedback, grading), per node in contact.
+void BM_StepRenal200NodesPressedBreakdown(benchmark::State& bs) {
+  const Model& model = model200();
+  static State s = [&] {
+    State st = make_state(model);
+    for (int i = 1; i <= 15000; ++i) step(model, st, Input{0.02 * i * 1e-3, 0.0});
+    return st;
+  }();
+  guidewire::RodState scratch = guidewire::make_rod_state(model.rod);
+  std::vector<double> step_cpu, rod_cpu, free_cpu, side, per_contact;
+  const size_t n = static_cast<size_t>(bs.max_iterations);
+  for (auto* v : {&step_cpu, &rod_cpu, &free_cpu, &side, &per_contact}) v->reserve(n);
+  std::int64_t i = 0;
+  long contacts = 0, casts = 0, hops = 0, tracked = 0, kinds[4] = {0, 0, 0, 0};
+  for (auto _ : bs) {
+    const double d = 0.300 + 0.5e-3 * std::sin(2.0 * 3.14159265358979 * static_cast<double>(i++) * 1e-3);
+    const guidewire::RodInput rin{d, 0.0};
+    scratch = s.rod;
+    const double r0 = thread_cpu_us();
+    guidewire::rod_step(model.rod, scratch, rin, &s.contacts);
+    const double r1 = thread_cpu_us();
+    scratch = s.rod;
+    const double f0 = thread_cpu_us();
+    guidewire::rod_step(model.rod, scratch, rin, nullptr);
+    const double f1 = thread_cpu_us();
+    const double c0 = thread_cpu_us();
+    const Output o = step(model, s, Input{d, 0.0});
+    const double c1 = thread_cpu_us();
+    benchmark::DoNotOptimize(o);
+    step_cpu.push_back(c1 - c0);
+    rod_cpu.push_back(r1 - r0);
+    free_cpu.push_back(f1 - f0);
+    side.push_back((c1 - c0) - (r1 - r0));
+    if (o.contact_count > 0) per_contact.push_back(side.back() / o.contact_count);
+    contacts += o.contact_count;
+    for (size_t k = 0; k < s.proxies.size(); ++k) {
+      if (!s.tracked[k]) continue;
+      const contact::Proxy& p = s.proxies[k];
+      casts += p.casts;
+      hops += p.hops;
+      ++tracked;
+      if (s.in_contact[k]) ++kinds[static_cast<int>(p.kind)];
+    }
+  }
+  const double steps = static_cast<double>(step_cpu.size());
+  bs.counters["tracked_mean"] = static_cast<double>(tracked) / steps;
+  bs.counters["casts_per_step"] = static_cast<double>(casts) / steps;
+  bs.counters["hops_per_step"] = static_cast<double>(hops) / steps;
+  bs.counters["on_facet_mean"] = static_cast<double>(kinds[1]) / steps;
+  bs.counters["on_edge_mean"] = static_cast<double>(kinds[2]) / steps;
+  bs.counters["on_vertex_mean"] = static_cast<double>(kinds[3]) / steps;
+  bs.counters["contacts_mean"] = static_cast<double>(contacts) / static_cast<double>(step_cpu.size());
+  bs.counters["cpu_step_p50_us"] = percentile(step_cpu, 0.50);
+  bs.counters["cpu_rod_p50_us"] = percentile(rod_cpu, 0.50);
+  bs.counters["cpu_rod_nocontact_p50_us"] = percentile(free_cpu, 0.50);
+  bs.counters["cpu_contact_side_p50_us"] = percentile(side, 0.50);
+  bs.counters["cpu_per_contact_p50_us"] = per_contact.empty() ? 0.0 : percentile(per_contact, 0.50);
+}
+BENCHMARK(BM_StepRenal200NodesPressedBreakdown)->Unit(benchmark::kMicrosecond)->Iterations(3000);
+
+// ENDO_BENCH_PRESSED_STEPS (default 5000): more timed steps, e.g. to profile the
+// pressed steps rather than the preparation (perf record on this benchmark).
+std::int64_t pressed_steps() {
+  const char* e = std::getenv("ENDO_BENCH_PRESSED_STEPS");
+  const long long n = e ? std::atoll(e) : 0;
+  return n > 0 ? n : 5000;
+}
+BENCHMARK(BM_StepRenal200NodesPressedIntoBranch)->Unit(benchmark::kMicrosecond)->Iterations(pressed_steps());
 
 }  // namespace
 

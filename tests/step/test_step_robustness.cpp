@@ -156,5 +156,88 @@ TEST(StepRobustness, PullingTheWireOutOfTheRenalWhileTurningItNeitherSnapsNorFre
   EXPECT_LT(max_force, 6.0);
 }
 
+// The release from deep (issue 4: "no force jump beyond what the HIP motion
+// itself causes"; the 4.6 mm / 4.3 N release snap recorded above came from
+// the autopilot's old give-up spot ~14 mm deeper than the target): from the
+// target the wire is pushed 20 mm deeper into the left renal artery and then
+// pulled back out of it at 30 mm/s while turned at 1 rad/s, until the tip is
+// back in the aorta. Bound, per node k past the sheath in both steps, with
+// the linear wall (the default law): the normal contact force is
+// F_k = k_eff,k p_k (wall_response.h, series springs, to the bisection's
+// 1e-6), so
+//   F_k' − F_k = k_eff,k' (p_k' − p_k) + p_k (k_eff,k' − k_eff,k),
+// and the penetration, the distance of the HIP to its nearest wall point,
+// moves no more than the HIP: |p_k' − p_k| ≤ |x_k' − x_k|; with k_eff ≤ k_c
+//   |F_k' − F_k| ≤ k_c |x_k' − x_k| + p_k |k_eff,k' − k_eff,k|.
+// A release (contact → free) has F_k' = 0 and the HIP crossed from depth p_k
+// to the lumen side (|x' − x| ≥ p_k), a new contact starts at the crossing of
+// the HIP's segment (p_k' ≤ |x' − x|): both are the bound with one side zero.
+// Nodes drawn into the sheath (prescribed there, their contact dropped by the
+// sheath, not the wall) are left out. 1e-6 relative for the bisection.
+TEST(StepRobustness, ReleaseFromDeepInTheRenalHasNoForceJumpBeyondTheHipMotion) {
+  const trainer::ScenarioModel& sm = small_renal_scenario();
+  const Model& m = *sm.model;
+  ASSERT_EQ(m.params.wall_law.beta, 0.0);  // the bound above is for the linear wall
+  trainer::Autopilot pilot(m, sm.scenario);
+  State st = make_state(m);
+  trainer::OfflineOptions o;
+  o.max_time_s = 60.0;
+  trainer::run_offline(m, st, pilot, o);
+  ASSERT_TRUE(pilot.finished());
+  Input in = st.input;
+  for (int k = 0; k < 1000; ++k) {  // 20 mm deeper at 20 mm/s, then settle
+    in.insertion_m += 0.02 * m.params.dt;
+    step(m, st, in);
+  }
+  for (int k = 0; k < 300; ++k) step(m, st, in);
+  const double kc = m.coupling_stiffness;
+  auto k_eff = [kc](const contact::WallContact& w) {
+    return w.wall_stiffness > 0.0 ? kc * w.wall_stiffness / (kc + w.wall_stiffness) : 0.0;
+  };
+  auto normal_force = [](const State& s, size_t k) {
+    return s.in_contact[k] ? std::abs(s.contacts.force[k].dot(s.proxies[k].normal)) : 0.0;
+  };
+  const size_t n = st.rod.x.size();
+  std::vector<Eigen::Vector3d> x0(n);
+  std::vector<double> f0(n), p0(n), ke0(n);
+  std::vector<std::uint8_t> c0(n);
+  const std::int64_t faults = st.faults.total();
+  int releases = 0, worst_k = -1;
+  double worst = 0.0, max_force = 0.0;
+  for (int k = 0; k < 2000; ++k) {  // 60 mm back: the tip leaves the renal ostium
+    for (size_t j = 0; j < n; ++j) {
+      x0[j] = st.rod.x[j];
+      f0[j] = normal_force(st, j);
+      p0[j] = st.in_contact[j] ? st.proxies[j].penetration : 0.0;
+      ke0[j] = st.in_contact[j] ? k_eff(st.wall_contacts[j]) : 0.0;
+      c0[j] = st.in_contact[j];
+    }
+    in.insertion_m -= 0.03 * m.params.dt;
+    in.rotation_rad += 1.0 * m.params.dt;
+    const Output out = step(m, st, in);
+    ASSERT_FALSE(out.fault) << k;
+    const int held = guidewire::sheath_held_nodes(m.rod, guidewire::clamp_insertion(m.rod, in.insertion_m));
+    for (size_t j = static_cast<size_t>(std::max(held, 0)); j < n; ++j) {
+      const double f1 = normal_force(st, j);
+      const double ke1 = st.in_contact[j] ? k_eff(st.wall_contacts[j]) : 0.0;
+      const double dk = (c0[j] && st.in_contact[j]) ? std::abs(ke1 - ke0[j]) : 0.0;
+      const double bound = kc * (st.rod.x[j] - x0[j]).norm() + p0[j] * dk + 1e-6 * std::max(f0[j], f1);
+      const double df = std::abs(f1 - f0[j]);
+      ASSERT_LE(df, bound) << "step " << k << " node " << j << " contact " << int(c0[j]) << " -> "
+                           << int(st.in_contact[j]) << ", F " << f0[j] << " -> " << f1 << " N";
+      if (df / std::max(bound, 1e-300) > worst) {
+        worst = df / bound;
+        worst_k = k;
+      }
+      releases += c0[j] && !st.in_contact[j];
+      max_force = std::max(max_force, f1);
+    }
+  }
+  std::printf("release from deep: %d releases, largest |dF| / bound %.3f (step %d), largest normal force %.3f N\n",
+              releases, worst, worst_k, max_force);
+  EXPECT_GT(releases, 5);  // the pull-back does release contacts
+  EXPECT_EQ(st.faults.total(), faults);
+}
+
 }  // namespace
 }  // namespace endo
