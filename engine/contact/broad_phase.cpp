@@ -140,6 +140,14 @@ SpaceBoxes build_space_boxes(const std::vector<anatomy::Vec3>& vertices,
   if (!(out.scale > 0.0) || !std::isfinite(out.scale)) {
     throw InputError(kWhere, "a lumen of zero or non-finite extent", "a finite surface");
   }
+  // Unit normals, as facet_unit_normal (proxy.h) computes them, operation for operation.
+  out.facet_normals.resize(facets.size());
+  for (size_t f = 0; f < facets.size(); ++f) {
+    const anatomy::Facet& t = facets[f];
+    const Vec3 n = (vertices[sz(t[1])] - vertices[sz(t[0])]).cross(vertices[sz(t[2])] - vertices[sz(t[0])]);
+    const double len = n.norm();
+    out.facet_normals[f] = len > 0.0 ? Vec3(n / len) : Vec3::Zero();
+  }
   Builder b{vertices, facets, {}, out, 1e-9 * out.scale};
   b.centroids.resize(facets.size());
   for (size_t f = 0; f < facets.size(); ++f) {

@@ -47,6 +47,11 @@ struct SpaceBoxes {
   int leaf_size = 0;
   double scale = 0.0;              // diagonal of the lumen's axis-aligned bounds
   int max_depth = 0;
+  // Unit normal of every facet (out of the lumen), bit for bit what
+  // facet_unit_normal (proxy.h) computes: the proxy update reads them instead
+  // of recomputing them (it uses them only when there is one per facet of the
+  // topology it is given, which must be the surface the boxes were built on).
+  std::vector<Vec3> facet_normals;
 };
 
 // Builds the boxes. Throws InputError for an empty mesh, a facet index out of

@@ -9,7 +9,29 @@ namespace {
 
 size_t sz(int i) { return static_cast<size_t>(i); }
 
-TriangleClosest closest_on_facet(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, int f,
+// The lumen vertices, with the facets' unit normals when the caller has them
+// precomputed (SpaceBoxes::facet_normals, made by the same facet_unit_normal:
+// the same bits, without a cross product and a square root per use).
+struct Verts {
+  Verts(const std::vector<anatomy::Vec3>& positions, const std::vector<Vec3>* normals) : p(positions), n(normals) {}
+  const anatomy::Vec3& operator[](size_t i) const { return p[i]; }
+  const std::vector<anatomy::Vec3>& p;
+  const std::vector<Vec3>* n;  // per facet, or null
+};
+
+Verts with_normals(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, const SpaceBoxes& boxes) {
+  const bool ok = boxes.facet_normals.size() == sz(topo.facet_count());
+  return Verts(v, ok ? &boxes.facet_normals : nullptr);
+}
+
+Vec3 facet_unit_normal(const anatomy::Topology& topo, const Verts& v, int f) {
+  return v.n ? (*v.n)[sz(f)] : contact::facet_unit_normal(topo, v.p, f);
+}
+Vec3 edge_pseudonormal(const anatomy::Topology& topo, const Verts& v, int edge);
+Vec3 vertex_pseudonormal(const anatomy::Topology& topo, const Verts& v, int vertex);
+Vec3 element_pseudonormal(const anatomy::Topology& topo, const Verts& v, ElementKind kind, int element);
+
+TriangleClosest closest_on_facet(const anatomy::Topology& topo, const Verts& v, int f,
                                  const Vec3& p) {
   const anatomy::Facet& t = topo.facet_vertices[sz(f)];
   return closest_point_on_triangle(p, v[sz(t[0])], v[sz(t[1])], v[sz(t[2])]);
@@ -48,14 +70,14 @@ constexpr double kFoldNormalSum = 1e-6;
 bool is_fold(const Vec3& n0, const Vec3& n1) { return (n0 + n1).norm() < kFoldNormalSum; }
 
 // Facets f and g (neighbours) folded onto each other.
-bool folded(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, int f, int g) {
+bool folded(const anatomy::Topology& topo, const Verts& v, int f, int g) {
   return is_fold(facet_unit_normal(topo, v, f), facet_unit_normal(topo, v, g));
 }
 
 // The facets of vertex `vertex`'s fan reachable from its facet f by turning
 // about the vertex without crossing a folded spoke (at most `cap`; fewer when
 // the fan is larger). Breadth first over spoke neighbours, in topology order.
-int fan_without_folds(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, int vertex, int f,
+int fan_without_folds(const anatomy::Topology& topo, const Verts& v, int vertex, int f,
                       int* out, int cap) {
   int n = 0;
   out[n++] = f;
@@ -86,7 +108,7 @@ struct Walk {
 // Descent over the surface from facet f towards the point nearest `h`
 // (facet → edge → facet …, vertex fans): each move strictly decreases the
 // squared distance by a relative 1e-12, so it terminates; cut at max_hops.
-Walk walk_to_nearest(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, int f, const Vec3& h,
+Walk walk_to_nearest(const anatomy::Topology& topo, const Verts& v, int f, const Vec3& h,
                      int max_hops) {
   constexpr double kDecrease = 1.0 - 1e-12;
   Walk w;
@@ -163,7 +185,7 @@ bool element_valid(const anatomy::Topology& topo, const Proxy& p) {
   return false;
 }
 
-void set_contact(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, Proxy& p, int facet,
+void set_contact(const anatomy::Topology& topo, const Verts& v, Proxy& p, int facet,
                  const TriangleClosest& c, ElementKind kind, int element) {
   p.kind = kind;
   p.element = element;
@@ -175,14 +197,14 @@ void set_contact(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>
   (void)v;
 }
 
-bool leaves_into_lumen(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, ElementKind kind,
+bool leaves_into_lumen(const anatomy::Topology& topo, const Verts& v, ElementKind kind,
                        int element, const Vec3& d);
 
 // Contact direction and penetration from the SSP, the HIP and the element
 // (penetration |HIP − SSP| unless the motion leaves the SSP into the lumen).
 // `known_not_leaving`: the caller has just found leaves_into_lumen false for
 // this very element and motion (the test is not repeated).
-void finish_contact(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, Proxy& p,
+void finish_contact(const anatomy::Topology& topo, const Verts& v, Proxy& p,
                     bool known_not_leaving = false) {
   const Vec3 d = p.hip - p.ssp;
   const double len = d.norm();
@@ -231,7 +253,7 @@ std::span<const int> incident_facets(const anatomy::Topology& topo, ElementKind 
 // (the intersection of the half-spaces lies in the lumen's tangent cone: the
 // closest point of s + d on the cone is on a facet, a spoke or the apex, and
 // each of their pseudonormals is a positive combination of the facet normals).
-bool into_lumen_of_all(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v,
+bool into_lumen_of_all(const anatomy::Topology& topo, const Verts& v,
                        std::span<const int> facets, const Vec3& d) {
   for (int f : facets) {
     if (!(facet_unit_normal(topo, v, f).dot(d) < 0.0)) return false;
@@ -248,7 +270,7 @@ bool into_lumen_of_all(const anatomy::Topology& topo, const std::vector<anatomy:
 // (d·n < 0) is not: at a saddle vertex or a ridge d can be on the lumen side
 // of the pseudonormal and still go straight into an incident facet. Folded
 // edges (is_fold) use the conservative rule.
-bool leaves_into_lumen(const anatomy::Topology& topo, const std::vector<anatomy::Vec3>& v, ElementKind kind,
+bool leaves_into_lumen(const anatomy::Topology& topo, const Verts& v, ElementKind kind,
                        int element, const Vec3& d) {
   if (!(d.squaredNorm() > 0.0)) return false;
   switch (kind) {
@@ -349,16 +371,7 @@ bool leaves_into_lumen(const anatomy::Topology& topo, const std::vector<anatomy:
   return false;
 }
 
-}  // namespace
-
-Vec3 facet_unit_normal(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& vertices, int f) {
-  const anatomy::Facet& t = topology.facet_vertices[sz(f)];
-  const Vec3 n = (vertices[sz(t[1])] - vertices[sz(t[0])]).cross(vertices[sz(t[2])] - vertices[sz(t[0])]);
-  const double len = n.norm();
-  return len > 0.0 ? Vec3(n / len) : Vec3::Zero();
-}
-
-Vec3 edge_pseudonormal(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& vertices, int edge) {
+Vec3 edge_pseudonormal(const anatomy::Topology& topology, const Verts& vertices, int edge) {
   const auto& ef = topology.edge_facets[sz(edge)];
   Vec3 n = facet_unit_normal(topology, vertices, ef[0]);
   if (ef[1] >= 0) n += facet_unit_normal(topology, vertices, ef[1]);
@@ -366,7 +379,7 @@ Vec3 edge_pseudonormal(const anatomy::Topology& topology, const std::vector<anat
   return len > 0.0 ? Vec3(n / len) : Vec3::Zero();
 }
 
-Vec3 vertex_pseudonormal(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& vertices, int vertex) {
+Vec3 vertex_pseudonormal(const anatomy::Topology& topology, const Verts& vertices, int vertex) {
   // Angle-weighted normal (Thürmer & Wüthrich 1998; Bærentzen & Aanæs 2005).
   Vec3 n = Vec3::Zero();
   for (int f : topology.facets_of_vertex(vertex)) {
@@ -382,8 +395,7 @@ Vec3 vertex_pseudonormal(const anatomy::Topology& topology, const std::vector<an
   return len > 0.0 ? Vec3(n / len) : Vec3::Zero();
 }
 
-Vec3 element_pseudonormal(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& vertices,
-                          ElementKind kind, int element) {
+Vec3 element_pseudonormal(const anatomy::Topology& topology, const Verts& vertices, ElementKind kind, int element) {
   switch (kind) {
     case ElementKind::Facet:
       return facet_unit_normal(topology, vertices, element);
@@ -397,14 +409,9 @@ Vec3 element_pseudonormal(const anatomy::Topology& topology, const std::vector<a
   return Vec3::Zero();
 }
 
-Proxy make_free_proxy(const Vec3& position) {
-  Proxy p;
-  go_free(p, position);
-  return p;
-}
-
-ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& lumen_vertices,
-                         Proxy& proxy, const Vec3& hip, const ProxyParams& params) {
+// The topology walk alone (the public update_proxy without boxes).
+ProxyStatus walk_update(const anatomy::Topology& topology, const Verts& lumen_vertices, Proxy& proxy, const Vec3& hip,
+                        const ProxyParams& params) {
   proxy.hops = 0;
   if (!hip.allFinite()) return ProxyStatus::WalkFailed;
   if (proxy.kind == ElementKind::Free) {
@@ -434,10 +441,10 @@ ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<an
   return ProxyStatus::Contact;
 }
 
-bool place_proxy(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& lumen_vertices,
-                 const SpaceBoxes& boxes, Proxy& proxy, const Vec3& point) {
+bool place(const anatomy::Topology& topology, const Verts& lumen_vertices, const SpaceBoxes& boxes, Proxy& proxy,
+           const Vec3& point) {
   if (!point.allFinite()) return false;
-  const NearestFacet nf = nearest_facet(boxes, topology, lumen_vertices, point);
+  const NearestFacet nf = nearest_facet(boxes, topology, lumen_vertices.p, point);
   if (!nf.ok) return false;
   ElementKind kind = ElementKind::Facet;
   int element = -1;
@@ -459,8 +466,47 @@ bool place_proxy(const anatomy::Topology& topology, const std::vector<anatomy::V
   return true;
 }
 
+}  // namespace
+
+Vec3 facet_unit_normal(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& vertices, int f) {
+  const anatomy::Facet& t = topology.facet_vertices[sz(f)];
+  const Vec3 n = (vertices[sz(t[1])] - vertices[sz(t[0])]).cross(vertices[sz(t[2])] - vertices[sz(t[0])]);
+  const double len = n.norm();
+  return len > 0.0 ? Vec3(n / len) : Vec3::Zero();
+}
+
+Vec3 edge_pseudonormal(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& vertices, int edge) {
+  return edge_pseudonormal(topology, Verts(vertices, nullptr), edge);
+}
+
+Vec3 vertex_pseudonormal(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& vertices, int vertex) {
+  return vertex_pseudonormal(topology, Verts(vertices, nullptr), vertex);
+}
+
+Vec3 element_pseudonormal(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& vertices,
+                          ElementKind kind, int element) {
+  return element_pseudonormal(topology, Verts(vertices, nullptr), kind, element);
+}
+
+Proxy make_free_proxy(const Vec3& position) {
+  Proxy p;
+  go_free(p, position);
+  return p;
+}
+
 ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& lumen_vertices,
+                         Proxy& proxy, const Vec3& hip, const ProxyParams& params) {
+  return walk_update(topology, Verts(lumen_vertices, nullptr), proxy, hip, params);
+}
+
+bool place_proxy(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& lumen_vertices,
+                 const SpaceBoxes& boxes, Proxy& proxy, const Vec3& point) {
+  return place(topology, with_normals(topology, lumen_vertices, boxes), boxes, proxy, point);
+}
+
+ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<anatomy::Vec3>& lumen_vertices_in,
                          const SpaceBoxes& boxes, Proxy& proxy, const Vec3& hip, const ProxyParams& params) {
+  const Verts lumen_vertices = with_normals(topology, lumen_vertices_in, boxes);
   proxy.casts = 0;
   if (!hip.allFinite()) {
     ++proxy.faults;
@@ -469,7 +515,7 @@ ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<an
   int hops = 0;
   auto relocalise = [&]() {
     proxy.hops = hops;
-    if (!place_proxy(topology, lumen_vertices, boxes, proxy, hip)) {
+    if (!place(topology, lumen_vertices, boxes, proxy, hip)) {
       ++proxy.faults;
       return ProxyStatus::Fault;
     }
@@ -477,7 +523,7 @@ ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<an
     return ProxyStatus::Relocalised;
   };
   for (int phase = 0; phase < params.max_phases; ++phase) {
-    const ProxyStatus s = update_proxy(topology, lumen_vertices, proxy, hip, params);
+    const ProxyStatus s = walk_update(topology, lumen_vertices, proxy, hip, params);
     hops += proxy.hops;
     if (s == ProxyStatus::Free || s == ProxyStatus::Contact) {
       proxy.hops = hops;
@@ -492,12 +538,12 @@ ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<an
     int buffer[1];
     const std::span<const int> own = incident_facets(topology, proxy.kind, proxy.element, buffer);
     proxy.cast_from = proxy.ssp;
-    const SegmentHit hit = first_entering_crossing(boxes, topology, lumen_vertices, proxy.ssp, hip, own);
+    const SegmentHit hit = first_entering_crossing(boxes, topology, lumen_vertices_in, proxy.ssp, hip, own);
     ++proxy.casts;
     if (!hit.ok) return relocalise();
     if (hit.facet < 0) {
       go_free(proxy, hip);
-      const NearestFacet nf = nearest_facet(boxes, topology, lumen_vertices, hip);
+      const NearestFacet nf = nearest_facet(boxes, topology, lumen_vertices_in, hip);
       proxy.ball_center = hip;
       proxy.ball_radius = nf.ok ? nf.distance : 0.0;
       proxy.hops = hops;

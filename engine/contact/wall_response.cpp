@@ -179,8 +179,9 @@ BisectionResult bisect_contact(double k_c, double penetration, double k_w, doubl
     ++it;
     const double mid = 0.5 * (lo + hi);
     const double fw = linear ? k_w * mid : kw_tau * std::expm1(law.beta * mid / thickness);
-    const double g = k_c * (penetration - mid) - fw;
-    const bool below = g > 0.0;
+    // g = k_c (p − mid) − f_w(mid) > 0, compared without forming the
+    // difference (for IEEE doubles a − b > 0 exactly when a > b).
+    const bool below = k_c * (penetration - mid) > fw;
     lo = below ? mid : lo;
     hi = below ? hi : mid;
     if (hi - lo <= params.relative_tolerance * hi) {

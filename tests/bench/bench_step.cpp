@@ -14,9 +14,14 @@
 #include <cmath>
 #include <cstdlib>
 #include <ctime>
+#include <string>
 #include <vector>
 
 #include "tests/step/step_fixtures.h"
+#include "trainer/autopilot.h"
+#include "trainer/offline.h"
+#include "trainer/scenario.h"
+#include "trainer/scenario_model.h"
 
 namespace {
 
@@ -180,6 +185,122 @@ void BM_StepRenal200NodesPressedBreakdown(benchmark::State& bs) {
   bs.counters["cpu_per_contact_p50_us"] = per_contact.empty() ? 0.0 : percentile(per_contact, 0.50);
 }
 BENCHMARK(BM_StepRenal200NodesPressedBreakdown)->Unit(benchmark::kMicrosecond)->Iterations(3000);
+
+// The full-size renal scenario (scenarios/renal_artery_cannulation.yaml as
+// `endotrainer run` builds it: full phantom, 126,688 lumen facets, 200-node
+// wire over the 262 mm working length, bake cached in <source>/out/cache):
+// the autopilot to the left renal target, then the wire pushed further into
+// the renal artery at 20 mm/s to 0.5 mm short of the end of its working length
+// (buckled along the branch and the aorta), settled 0.3 s; then ±0.5 mm at 1 Hz around that
+// insertion, every step timed (CPU and wall), and after the timed steps a
+// breakdown pass like BM_StepRenal200NodesPressedBreakdown (rod stage alone,
+// contact side = step − rod stage, per node in contact).
+// ENDO_BENCH_RENAL=1 to run (without the cache the full bake takes minutes).
+void BM_StepRenalScenarioPressed(benchmark::State& bs) {
+  if (std::getenv("ENDO_BENCH_RENAL") == nullptr) {
+    bs.SkipWithError("set ENDO_BENCH_RENAL=1 (the full renal bake takes minutes without out/cache)");
+    return;
+  }
+  static const trainer::ScenarioModel sm = [] {
+    const std::string root = ENDO_SOURCE_DIR;
+    trainer::ScenarioModelOptions mo;
+    mo.cache_dir = root + "/out/cache";
+    return trainer::build_scenario_model(trainer::load_scenario(root + "/scenarios/renal_artery_cannulation.yaml"), mo);
+  }();
+  const Model& model = *sm.model;
+  static double base = 0.0;
+  static State s = [&] {
+    State st = make_state(model);
+    trainer::Autopilot pilot(model, sm.scenario);
+    trainer::OfflineOptions o;
+    o.max_time_s = 60.0;
+    trainer::run_offline(model, st, pilot, o);
+    Input in = st.input;
+    // As deep as the working length allows, less the oscillation's 0.5 mm.
+    const double deepest = guidewire::clamp_insertion(model.rod, 1e3) - 0.5e-3;
+    while (in.insertion_m < deepest) {
+      in.insertion_m = std::min(deepest, in.insertion_m + 0.02 * model.params.dt);
+      step(model, st, in);
+    }
+    for (int k = 0; k < 300; ++k) step(model, st, in);
+    base = in.insertion_m;
+    return st;
+  }();
+  const std::int64_t faults0 = s.faults.total(), corrections0 = s.corrections;
+  std::vector<double> us, cpu;
+  us.reserve(static_cast<size_t>(bs.max_iterations));
+  cpu.reserve(static_cast<size_t>(bs.max_iterations));
+  long contacts = 0, min_contacts = 1 << 30;
+  std::int64_t i = 0;
+  const double rot = s.input.rotation_rad;
+  for (auto _ : bs) {
+    const double d = base + 0.5e-3 * std::sin(2.0 * 3.14159265358979 * static_cast<double>(i++) * 1e-3);
+    const auto t0 = std::chrono::steady_clock::now();
+    const double c0 = thread_cpu_us();
+    const Output o = step(model, s, Input{d, rot});
+    const double c1 = thread_cpu_us();
+    const auto t1 = std::chrono::steady_clock::now();
+    benchmark::DoNotOptimize(o);
+    us.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count());
+    cpu.push_back(c1 - c0);
+    contacts += o.contact_count;
+    min_contacts = std::min<long>(min_contacts, o.contact_count);
+  }
+  const double steps = static_cast<double>(us.size());
+  bs.counters["insertion_mm"] = base * 1e3;
+  bs.counters["contacts_mean"] = static_cast<double>(contacts) / steps;
+  bs.counters["contacts_min"] = static_cast<double>(min_contacts);
+  bs.counters["cpu_p50_us"] = percentile(cpu, 0.50);
+  bs.counters["cpu_p99_us"] = percentile(cpu, 0.99);
+  bs.counters["p50_us"] = percentile(us, 0.50);
+  bs.counters["p99_us"] = percentile(us, 0.99);
+  bs.counters["faults"] = static_cast<double>(s.faults.total() - faults0);
+  bs.counters["corrections_per_step"] = static_cast<double>(s.corrections - corrections0) / steps;
+  // Breakdown pass (not part of the timed steps above).
+  // And which nodes the corrected steps' residual sits on: at the step's end,
+  // the loaded model f₀ − K₀ (x − x₀) against the final contact force, split
+  // into nodes not loaded at the start (new contacts) and loaded ones.
+  guidewire::RodState scratch = guidewire::make_rod_state(model.rod);
+  std::vector<double> rod_cpu, per_contact;
+  std::vector<Eigen::Vector3d> x0(s.rod.x.size()), f0(s.rod.x.size());
+  std::vector<Eigen::Matrix3d> K0(s.rod.x.size());
+  const double tol = kContactCorrectionTolerance * model.coupling_stiffness;
+  long corrected = 0, on_new = 0, on_loaded = 0;
+  for (int k = 0; k < 2000; ++k) {
+    const double d = base + 0.5e-3 * std::sin(2.0 * 3.14159265358979 * static_cast<double>(i++) * 1e-3);
+    scratch = s.rod;
+    for (size_t j = 0; j < x0.size(); ++j) {
+      x0[j] = s.rod.x[j];
+      f0[j] = s.contacts.force[j];
+      K0[j] = s.contacts.stiffness[j];
+    }
+    const std::int64_t c_before = s.corrections;
+    const double r0 = thread_cpu_us();
+    guidewire::rod_step(model.rod, scratch, guidewire::RodInput{d, rot}, &s.contacts);
+    const double r1 = thread_cpu_us();
+    const Output o = step(model, s, Input{d, rot});
+    const double c1 = thread_cpu_us();
+    rod_cpu.push_back(r1 - r0);
+    if (o.contact_count > 0) per_contact.push_back(((c1 - r1) - (r1 - r0)) / o.contact_count);
+    if (s.corrections == c_before) continue;
+    ++corrected;
+    bool n_new = false, n_loaded = false;
+    for (size_t j = 0; j < x0.size(); ++j) {
+      if (!s.in_contact[j]) continue;
+      const Eigen::Vector3d pred = f0[j] - K0[j] * (s.rod.x[j] - x0[j]);
+      if ((s.contacts.force[j] - pred).norm() <= tol) continue;
+      (f0[j].squaredNorm() == 0.0 ? n_new : n_loaded) = true;
+    }
+    on_new += n_new;
+    on_loaded += n_loaded;
+  }
+  bs.counters["breakdown_corrected_steps"] = static_cast<double>(corrected);
+  bs.counters["breakdown_residual_on_new"] = static_cast<double>(on_new);
+  bs.counters["breakdown_residual_on_loaded"] = static_cast<double>(on_loaded);
+  bs.counters["cpu_rod_p50_us"] = percentile(rod_cpu, 0.50);
+  bs.counters["cpu_per_contact_p50_us"] = per_contact.empty() ? 0.0 : percentile(per_contact, 0.50);
+}
+BENCHMARK(BM_StepRenalScenarioPressed)->Unit(benchmark::kMicrosecond)->Iterations(5000);
 
 // ENDO_BENCH_PRESSED_STEPS (default 5000): more timed steps, e.g. to profile the
 // pressed steps rather than the preparation (perf record on this benchmark).
