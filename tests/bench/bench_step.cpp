@@ -190,8 +190,8 @@ BENCHMARK(BM_StepRenal200NodesPressedBreakdown)->Unit(benchmark::kMicrosecond)->
 // `endotrainer run` builds it: full phantom, 126,688 lumen facets, 200-node
 // wire over the 262 mm working length, bake cached in <source>/out/cache):
 // the autopilot to the left renal target, then the wire pushed further into
-// the renal artery at 20 mm/s to 0.5 mm short of the end of its working length
-// (buckled along the branch and the aorta), settled 0.3 s; then ±0.5 mm at 1 Hz around that
+// the renal artery at 20 mm/s, by ENDO_BENCH_RENAL_PUSH_MM (default 40 mm, at
+// most to 0.5 mm short of the end of its working length), settled 0.3 s; then ±0.5 mm at 1 Hz around that
 // insertion, every step timed (CPU and wall), and after the timed steps a
 // breakdown pass like BM_StepRenal200NodesPressedBreakdown (rod stage alone,
 // contact side = step − rod stage, per node in contact).
@@ -216,8 +216,11 @@ void BM_StepRenalScenarioPressed(benchmark::State& bs) {
     o.max_time_s = 60.0;
     trainer::run_offline(model, st, pilot, o);
     Input in = st.input;
-    // As deep as the working length allows, less the oscillation's 0.5 mm.
-    const double deepest = guidewire::clamp_insertion(model.rod, 1e3) - 0.5e-3;
+    // ENDO_BENCH_RENAL_PUSH_MM past the target (default 40), at most to 0.5 mm
+    // short of the end of the working length.
+    const char* e = std::getenv("ENDO_BENCH_RENAL_PUSH_MM");
+    const double push = (e ? std::atof(e) : 40.0) * 1e-3;
+    const double deepest = std::min(in.insertion_m + push, guidewire::clamp_insertion(model.rod, 1e3) - 0.5e-3);
     while (in.insertion_m < deepest) {
       in.insertion_m = std::min(deepest, in.insertion_m + 0.02 * model.params.dt);
       step(model, st, in);
