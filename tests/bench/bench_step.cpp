@@ -269,6 +269,8 @@ void BM_StepRenalScenarioPressed(benchmark::State& bs) {
   std::vector<Eigen::Matrix3d> K0(s.rod.x.size());
   const double tol = kContactCorrectionTolerance * model.coupling_stiffness;
   long corrected = 0, on_new = 0, on_loaded = 0;
+  double stray = 0.0;
+  int stray_node = -1, stray_in_contact = 0;
   for (int k = 0; k < 2000; ++k) {
     const double d = base + 0.5e-3 * std::sin(2.0 * 3.14159265358979 * static_cast<double>(i++) * 1e-3);
     scratch = s.rod;
@@ -287,6 +289,15 @@ void BM_StepRenalScenarioPressed(benchmark::State& bs) {
     if (o.contact_count > 0) per_contact.push_back(((c1 - r1) - (r1 - r0)) / o.contact_count);
     if (s.corrections == c_before) continue;
     ++corrected;
+    // How far the first solve (the rod stage above, = the step's stage (a)) strayed from the corrected one.
+    for (size_t j = 0; j < x0.size(); ++j) {
+      const double dev = (scratch.x[j] - s.rod.x[j]).norm();
+      if (dev > stray) {
+        stray = dev;
+        stray_node = static_cast<int>(j);
+        stray_in_contact = s.in_contact[j];
+      }
+    }
     bool n_new = false, n_loaded = false;
     for (size_t j = 0; j < x0.size(); ++j) {
       if (!s.in_contact[j]) continue;
@@ -298,6 +309,9 @@ void BM_StepRenalScenarioPressed(benchmark::State& bs) {
     on_loaded += n_loaded;
   }
   bs.counters["breakdown_corrected_steps"] = static_cast<double>(corrected);
+  bs.counters["breakdown_first_solve_stray_max_um"] = stray * 1e6;
+  bs.counters["breakdown_first_solve_stray_node"] = stray_node;
+  bs.counters["breakdown_first_solve_stray_node_in_contact"] = stray_in_contact;
   bs.counters["breakdown_residual_on_new"] = static_cast<double>(on_new);
   bs.counters["breakdown_residual_on_loaded"] = static_cast<double>(on_loaded);
   bs.counters["cpu_rod_p50_us"] = percentile(rod_cpu, 0.50);
