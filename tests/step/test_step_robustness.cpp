@@ -111,11 +111,14 @@ const trainer::ScenarioModel& small_renal_scenario() {
 // 102 contacts, 228 N) and from t = 25.989 s every step was rejected by the rod's
 // guard with a frozen, non-zero output. Known answers: no rejected step, no
 // fault, no allocation (corrected steps included), no explosion (tip jump per step < 6 mm, < 40 contacts, wall load
-// < 6 N). Not yet met: one release snap remains where the angled tip leaves
-// the renal ostium (k ≈ 971–973: tip jumps 1.5, 3.9, 4.6 mm, 23 contacts,
-// 4.3 N), so the tighter bounds (1 mm per step, the scenario's 1.5 N) are not
-// asserted. (From the target, where the autopilot now stops, the pull-back
-// measured 0.82 mm, 0.37 N, 9 contacts on 2026-12-12.)
+// < 6 N). Recorded earlier from the old give-up spot: one release snap where
+// the angled tip left the renal ostium (k ≈ 971–973: tip jumps 1.5, 3.9,
+// 4.6 mm, 23 contacts, 4.3 N), so the tighter bounds (1 mm per step, the
+// scenario's 1.5 N) are not asserted here. (From the target, where the
+// autopilot now stops, the pull-back measured 0.82 mm, 0.37 N, 9 contacts on
+// 2026-12-12; from 10–70 mm deeper than the target, with the current contact
+// correction and rod, no snap: ≤ 0.97 mm per step, force changes ≤ 0.3 N;
+// the release from deep is checked against its derived bound below.)
 TEST(StepRobustness, PullingTheWireOutOfTheRenalWhileTurningItNeitherSnapsNorFreezes) {
   const trainer::ScenarioModel& sm = small_renal_scenario();
   const Model& m = *sm.model;
