@@ -34,8 +34,13 @@ grading:   # weights below the smallest vessel radius stay valid at junction kin
   w_d_mm: 1
 
 targets:
+  # The distal left common carotid, ~48 mm along its extracted centerline from
+  # the arch (~30 mm past the ostium), 6 mm short of the phantom's end cap: the
+  # analytic tube ends in a hemispherical cap where the real artery goes on to
+  # its bifurcation, and a tip riding the wall cannot reach the cap's centre.
   - name: distal_left_common_carotid
     branch: left_common_carotid
+    point_mm: [8.4, -12.9, 120.6]
     success_radius_mm: 4
 
 device:

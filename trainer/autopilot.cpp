@@ -37,6 +37,91 @@ Eigen::Vector3d perpendicular_unit(const Eigen::Vector3d& v, const Eigen::Vector
 
 double wrap_angle(double a) { return std::remainder(a, 2.0 * kPi); }
 
+double median_radius(const anatomy::CenterlineBranch& br) {
+  std::vector<double> r;
+  r.reserve(br.points.size());
+  for (const anatomy::CenterlinePoint& p : br.points) r.push_back(p.radius);
+  if (r.empty()) return 0.0;
+  std::nth_element(r.begin(), r.begin() + static_cast<std::ptrdiff_t>(r.size() / 2), r.end());
+  return r[r.size() / 2];
+}
+
+Eigen::Vector3d polyline_point(const std::vector<PathPoint>& pl, double sigma) noexcept {
+  if (sigma <= pl.front().sigma) return pl.front().position;
+  if (sigma >= pl.back().sigma) return pl.back().position;
+  const auto it = std::upper_bound(pl.begin(), pl.end(), sigma, [](double s, const PathPoint& p) { return s < p.sigma; });
+  const PathPoint& b = *it;
+  const PathPoint& a = *(it - 1);
+  const double t = b.sigma > a.sigma ? (sigma - a.sigma) / (b.sigma - a.sigma) : 0.0;
+  return a.position + t * (b.position - a.position);
+}
+
+// Pull-back selection of junction j (see the header): the parent's
+// continuation past the junction — the rest of the parent branch, then at each
+// branch end its widest child (the main vessel going on) — appended to the path
+// up to the junction, and whether the child is a narrower side branch leaving
+// from the outer curvature of a parent that turns there.
+void plan_pullback(const anatomy::CenterlineGraph& g, const AutopilotPlan& plan, PathJunction& j,
+                   const AutopilotParams& params) {
+  j.level = j.ostium_sigma - j.parent_radius;
+  j.child_radius = median_radius(g.branches[static_cast<std::size_t>(j.child)]);
+  j.over.clear();
+  for (const PathPoint& p : plan.polyline)
+    if (p.sigma <= j.sigma) j.over.push_back(p);
+  j.over_branch.assign(g.branches.size(), 0);
+  for (int b : plan.branches) {
+    j.over_branch[static_cast<std::size_t>(b)] = 1;
+    if (b == j.parent) break;
+  }
+  const double needed = j.level + params.overshoot_distance + 0.010;  // σ the continuation must reach
+  int br = j.parent;
+  int from = g.branches[static_cast<std::size_t>(j.child)].parent_point;
+  double sigma0 = j.sigma;  // σ of point `from` of branch br
+  bool first = true;
+  for (int guard = 0; guard <= static_cast<int>(g.branches.size()) && !j.over.empty() && j.over.back().sigma < needed; ++guard) {
+    const anatomy::CenterlineBranch& b = g.branches[static_cast<std::size_t>(br)];
+    const int last = static_cast<int>(b.points.size()) - 1;
+    const double s_from = b.points[static_cast<std::size_t>(std::clamp(from, 0, last))].arclength;
+    for (int i = from + 1; i <= last; ++i) {
+      const anatomy::CenterlinePoint& cp = b.points[static_cast<std::size_t>(i)];
+      j.over.push_back(PathPoint{cp.position, sigma0 + cp.arclength - s_from, cp.radius});
+    }
+    sigma0 += b.points[static_cast<std::size_t>(last)].arclength - s_from;
+    // The widest child leaving at the branch's end (not the path's child).
+    int next = -1;
+    double widest = 0.0;
+    for (std::size_t c = 0; c < g.branches.size(); ++c) {
+      const anatomy::CenterlineBranch& cb = g.branches[c];
+      if (cb.parent != br || cb.parent_point != last || static_cast<int>(c) == j.child) continue;
+      const double r = median_radius(cb);
+      if (r > widest) {
+        widest = r;
+        next = static_cast<int>(c);
+      }
+    }
+    if (first) j.continuation_radius = last > from ? median_radius(b) : widest;
+    first = false;
+    if (next < 0) break;
+    j.over_branch[static_cast<std::size_t>(next)] = 1;
+    br = next;
+    from = 0;
+  }
+  j.overshoot_sigma = std::min(j.level + params.overshoot_distance, j.over.back().sigma - 0.005);
+  const double L = 2.0 * j.parent_radius;
+  if (!j.steered || j.over.size() < 2 || j.over.back().sigma < j.sigma + L || j.overshoot_sigma < j.level + 0.5 * params.overshoot_distance) {
+    j.pullback = false;
+    return;
+  }
+  const Eigen::Vector3d p0 = polyline_point(j.over, j.sigma - L), p1 = polyline_point(j.over, j.sigma),
+                        p2 = polyline_point(j.over, j.sigma + L);
+  const Eigen::Vector3d t0 = (p1 - p0).normalized(), t1 = (p2 - p1).normalized();
+  j.continuation_turn = std::acos(std::clamp(t0.dot(t1), -1.0, 1.0));
+  const Eigen::Vector3d dn = t1 - t0;
+  j.outer_alignment = dn.norm() > 1e-9 ? -j.steer.dot(dn.normalized()) : 0.0;
+  j.pullback = j.continuation_turn >= params.pullback_min_turn && j.outer_alignment >= params.pullback_outer_alignment &&
+               j.child_radius < params.pullback_radius_ratio * j.continuation_radius;
+}
+
 }  // namespace
 
 void check_autopilot_params(const AutopilotParams& p) {
@@ -84,6 +169,19 @@ void check_autopilot_params(const AutopilotParams& p) {
   nonneg("fluoro_tail", p.fluoro_tail);
   nonneg("contrast_puff_volume", p.contrast_puff_volume);
   positive("contrast_rate", p.contrast_rate);
+  nonneg("pullback_min_turn", p.pullback_min_turn);
+  if (!(p.pullback_outer_alignment >= -1.0 && p.pullback_outer_alignment <= 1.0))
+    fail("pullback_outer_alignment", p.pullback_outer_alignment, "a value in [−1, 1]");
+  if (!(p.pullback_radius_ratio >= 0.0) || !std::isfinite(p.pullback_radius_ratio))
+    fail("pullback_radius_ratio", p.pullback_radius_ratio, "a finite value ≥ 0 (0: never select by pull-back)");
+  nonneg("avoid_distance", p.avoid_distance);
+  positive("overshoot_distance", p.overshoot_distance);
+  positive("overshoot_lookahead", p.overshoot_lookahead);
+  nonneg("overshoot_wrong_margin", p.overshoot_wrong_margin);
+  positive("pullback_speed", p.pullback_speed);
+  if (p.pullback_speed > kHandSpeed) fail("pullback_speed", p.pullback_speed, "≤ 0.05 m/s (a hand's insertion speed)");
+  positive("pullback_past", p.pullback_past);
+  nonneg("engage_margin", p.engage_margin);
 }
 
 AutopilotPlan plan_path(const Model& model, const Eigen::Vector3d& target, double success_radius,
@@ -155,6 +253,7 @@ AutopilotPlan plan_path(const Model& model, const Eigen::Vector3d& target, doubl
     }
   }
   if (plan.polyline.size() < 2) throw InputError("autopilot plan", "a path of fewer than 2 centerline points", "a path");
+  for (PathJunction& j : plan.junctions) plan_pullback(g, plan, j, params);
   const anatomy::CenterlineBranch& tb = g.branches[static_cast<std::size_t>(np.branch)];
   const auto i = static_cast<std::size_t>(np.segment);
   const double s1 = i + 1 < tb.points.size() ? tb.points[i + 1].arclength : tb.points[i].arclength;
@@ -162,10 +261,9 @@ AutopilotPlan plan_path(const Model& model, const Eigen::Vector3d& target, doubl
   return plan;
 }
 
-PathProjection project_on_path(const AutopilotPlan& plan, const Eigen::Vector3d& x) noexcept {
+PathProjection project_on_polyline(const std::vector<PathPoint>& pl, const Eigen::Vector3d& x) noexcept {
   PathProjection best;
   double best_d2 = std::numeric_limits<double>::infinity();
-  const std::vector<PathPoint>& pl = plan.polyline;
   for (std::size_t i = 0; i + 1 < pl.size(); ++i) {
     const Eigen::Vector3d ab = pl[i + 1].position - pl[i].position;
     const double len2 = ab.squaredNorm();
@@ -183,16 +281,11 @@ PathProjection project_on_path(const AutopilotPlan& plan, const Eigen::Vector3d&
   return best;
 }
 
-Eigen::Vector3d path_point(const AutopilotPlan& plan, double sigma) noexcept {
-  const std::vector<PathPoint>& pl = plan.polyline;
-  if (sigma <= pl.front().sigma) return pl.front().position;
-  if (sigma >= pl.back().sigma) return pl.back().position;
-  const auto it = std::upper_bound(pl.begin(), pl.end(), sigma, [](double s, const PathPoint& p) { return s < p.sigma; });
-  const PathPoint& b = *it;
-  const PathPoint& a = *(it - 1);
-  const double t = b.sigma > a.sigma ? (sigma - a.sigma) / (b.sigma - a.sigma) : 0.0;
-  return a.position + t * (b.position - a.position);
+PathProjection project_on_path(const AutopilotPlan& plan, const Eigen::Vector3d& x) noexcept {
+  return project_on_polyline(plan.polyline, x);
 }
+
+Eigen::Vector3d path_point(const AutopilotPlan& plan, double sigma) noexcept { return polyline_point(plan.polyline, sigma); }
 
 Autopilot::Autopilot(const Model& model, const Scenario& scenario, std::size_t target_index, AutopilotParams params)
     : model_(&model), p_(params), reach_time_(std::numeric_limits<double>::quiet_NaN()) {
@@ -234,15 +327,20 @@ void Autopilot::tip_bend(const State& state, Eigen::Vector3d& bend, Eigen::Vecto
   bend = perpendicular_unit(m1, shaft);
 }
 
-void Autopilot::start_retract(double to_sigma) noexcept {
-  phase_ = Phase::Retract;
-  retract_to_sigma_ = to_sigma;
-  retract_to_insertion_ = insertion_;  // where the pull-back started
-  wrong_since_ = -1.0;
+void Autopilot::next_retry_offset() noexcept {
   ++retries_;
   // Next rotation offset: 0, +Δ, −Δ, +2Δ, −2Δ, …
   const int k = (retries_ + 1) / 2;
   offset_angle_ = (retries_ % 2 == 1 ? 1.0 : -1.0) * k * p_.retry_rotation_step;
+}
+
+void Autopilot::start_retract(double to_sigma) noexcept {
+  resume_ = phase_ == Phase::Overshoot ? Phase::Overshoot : Phase::Advance;
+  phase_ = Phase::Retract;
+  retract_to_sigma_ = to_sigma;
+  retract_to_insertion_ = insertion_;  // where the pull-back started
+  wrong_since_ = -1.0;
+  next_retry_offset();
 }
 
 Input Autopilot::next(const ControlContext& ctx, Aux& aux) noexcept {
@@ -254,81 +352,164 @@ Input Autopilot::next(const ControlContext& ctx, Aux& aux) noexcept {
   const double sigma = proj.sigma;
   const double target_distance = (tip - plan_.target).norm();
 
-  // The next junction whose ostium the tip has not passed, and the level of its
-  // ostium along the parent (σ of the ostium point less the parent's radius).
+  // The next junction whose ostium the tip has not passed (junctions entered
+  // by pull-back count as passed), and the level of its ostium along the
+  // parent (σ of the ostium point less the parent's radius).
   const PathJunction* J = nullptr;
   int jn = -1;
   for (std::size_t j = 0; j < plan_.junctions.size(); ++j)
-    if (sigma < plan_.junctions[j].ostium_sigma) {
+    if (static_cast<int>(j) > engaged_ && sigma < plan_.junctions[j].ostium_sigma) {
       J = &plan_.junctions[j];
       jn = static_cast<int>(j);
       break;
     }
-  const double level = J ? J->ostium_sigma - J->parent_radius : std::numeric_limits<double>::infinity();
-  const bool approaching = J && J->steered && sigma > level - p_.approach_distance;
-  const bool moving_phase = phase_ == Phase::Advance || phase_ == Phase::Align || phase_ == Phase::Retract;
+  const double level = J ? J->level : std::numeric_limits<double>::infinity();
+  const bool approaching = J && J->steered && !J->pullback && sigma > level - p_.approach_distance;
+  // Pull-back selection: the tip's place on the path up to the junction and
+  // the parent's continuation past it.
+  // The ostia before it (e.g. the arch's other great vessels) are passed with
+  // the tip turned away from them: the zone starts avoid_distance before the
+  // junction's ostium level, whichever junction comes next.
+  if (phase_ == Phase::Advance && J)
+    for (std::size_t j = static_cast<std::size_t>(jn); j < plan_.junctions.size(); ++j) {
+      const PathJunction& P = plan_.junctions[j];
+      if (!P.pullback) continue;
+      if (sigma > P.level - p_.avoid_distance) {
+        phase_ = Phase::Overshoot;
+        tech_ = static_cast<int>(j);
+        stall_insertion_ = insertion_;
+        stall_sigma_ = project_on_polyline(P.over, tip).sigma;
+      }
+      break;
+    }
+  const bool on_over = tech_ >= 0 && (phase_ == Phase::Overshoot || phase_ == Phase::Turn || phase_ == Phase::PullBack ||
+                                      (phase_ == Phase::Retract && resume_ == Phase::Overshoot));
+  const PathJunction* T = on_over ? &plan_.junctions[static_cast<std::size_t>(tech_)] : nullptr;
+  PathProjection over = T ? project_on_polyline(T->over, tip) : proj;
+  const bool moving_phase = phase_ == Phase::Advance || phase_ == Phase::Align || phase_ == Phase::Retract ||
+                            phase_ == Phase::Overshoot || phase_ == Phase::Turn || phase_ == Phase::PullBack;
 
   // --- phase transitions ---------------------------------------------------------
   if (moving_phase) {
     if (now > p_.give_up_time || retries_ > p_.max_retries) {
       phase_ = Phase::GaveUp;
-    } else if (target_distance <= p_.reach_fraction * plan_.success_radius) {
+    } else if (target_distance <= p_.reach_fraction * plan_.success_radius ||
+               (target_distance <= plan_.success_radius && sigma >= plan_.target_sigma)) {
       phase_ = Phase::Hold;
       hold_start_ = now;
       reach_time_ = now;
     }
   }
-  if (phase_ == Phase::Advance || phase_ == Phase::Align) {
-    // Wrong branch: the image shows the tip in a vessel off the path, outside the path's lumen.
+  if ((phase_ == Phase::Overshoot || phase_ == Phase::Turn || phase_ == Phase::PullBack) && T) {
+    // Engaged: the image shows the tip in a path branch past the junction,
+    // outside the parent's lumen (dropped into the ostium while pulled back
+    // along the roof, or already while taken over it). A wrong vessel engaged
+    // on the pull-back is pulled out of by the pull-back itself.
+    const int k = have_output && out.tip_branch >= 0 ? on_path_[static_cast<std::size_t>(out.tip_branch)] : -1;
+    if (k > on_path_[static_cast<std::size_t>(T->parent)] && over.distance > over.radius + p_.engage_margin) {
+      engaged_ = tech_;
+      tech_ = -1;
+      T = nullptr;
+      over = proj;
+      phase_ = Phase::Advance;
+      stall_insertion_ = insertion_;
+      stall_sigma_ = sigma;
+      wrong_since_ = -1.0;
+    }
+  }
+  if (phase_ == Phase::Advance || phase_ == Phase::Align || phase_ == Phase::Overshoot) {
+    // Wrong branch: the image shows the tip in a vessel off the path (off the
+    // path and the parent's continuation while overshooting), outside its lumen.
     const bool off_path = have_output && out.tip_branch >= 0 &&
-                          on_path_[static_cast<std::size_t>(out.tip_branch)] < 0 &&
-                          proj.distance > proj.radius + p_.wrong_branch_margin;
+                          (T ? T->over_branch[static_cast<std::size_t>(out.tip_branch)] == 0
+                             : on_path_[static_cast<std::size_t>(out.tip_branch)] < 0) &&
+                          over.distance > over.radius + (T ? p_.overshoot_wrong_margin : p_.wrong_branch_margin);
     if (!off_path) {
       wrong_since_ = -1.0;
     } else if (wrong_since_ < 0.0) {
       wrong_since_ = now;
     }
+    const double s_ref = over.sigma;
     if (wrong_since_ >= 0.0 && now - wrong_since_ >= p_.wrong_branch_dwell) {
-      if (J != nullptr || !plan_.junctions.empty()) {
+      if (T) {  // into a side branch before the continuation: back out a little, go on
+        start_retract(s_ref - p_.retract_distance);
+      } else if (engaged_ >= 0 && (J == nullptr || jn > engaged_)) {
+        // The tip came back out of a branch entered by pull-back (the wire
+        // prolapsed into the main vessel): select it again.
+        tech_ = engaged_;
+        engaged_ = -1;
+        phase_ = Phase::Overshoot;
+        wrong_since_ = -1.0;
+        next_retry_offset();
+        stall_insertion_ = insertion_;
+        stall_sigma_ = project_on_polyline(plan_.junctions[static_cast<std::size_t>(tech_)].over, tip).sigma;
+      } else if (J != nullptr || !plan_.junctions.empty()) {
         const PathJunction& W = J ? *J : plan_.junctions.back();
-        start_retract(W.ostium_sigma - W.parent_radius - p_.retract_distance);
+        start_retract(W.level - p_.retract_distance);
       } else {  // a target on the root branch: no junction to back out to
         start_retract(sigma - p_.retract_distance);
       }
     } else if (have_output && out.axial_force_N > p_.force_threshold) {
-      start_retract(sigma - p_.retract_distance);
+      start_retract(s_ref - p_.retract_distance);
     } else if (insertion_ - stall_insertion_ >= p_.stall_window) {
-      const bool stalled = sigma - stall_sigma_ < p_.stall_ratio * (insertion_ - stall_insertion_);
+      const bool stalled = s_ref - stall_sigma_ < p_.stall_ratio * (insertion_ - stall_insertion_);
       stall_insertion_ = insertion_;
-      stall_sigma_ = sigma;
+      stall_sigma_ = s_ref;
       // Before the last junction a stalled tip is pulled back and steered
       // again. Past it the tip is in the target branch and pulling back would
       // lose the cannulation: a careful operator stops pushing a wire that
       // only buckles and gives up there.
-      if (stalled && J) start_retract(sigma - p_.retract_distance);
+      if (stalled && (J || T)) start_retract(s_ref - p_.retract_distance);
       else if (stalled) phase_ = Phase::GaveUp;
     }
   }
+  if (phase_ == Phase::Overshoot && T && over.sigma >= T->overshoot_sigma) {
+    phase_ = Phase::Turn;
+    turn_since_ = now;
+  }
+  if (phase_ == Phase::PullBack && T && (over.sigma < T->level - p_.pullback_past || insertion_ <= 0.0)) {
+    // Pulled back past the ostium without engaging it: take the tip over again, turned a little differently.
+    phase_ = Phase::Overshoot;
+    next_retry_offset();
+    stall_insertion_ = insertion_;
+    stall_sigma_ = over.sigma;
+  }
   if (phase_ == Phase::Retract) {
     const double pulled = retract_to_insertion_ - insertion_;
-    if ((sigma <= retract_to_sigma_ && pulled >= 0.3 * p_.retract_distance) || pulled >= 3.0 * p_.retract_distance ||
+    const double s_ref = resume_ == Phase::Overshoot && T ? over.sigma : sigma;
+    if ((s_ref <= retract_to_sigma_ && pulled >= 0.3 * p_.retract_distance) || pulled >= 3.0 * p_.retract_distance ||
         insertion_ <= 0.0) {
-      phase_ = Phase::Advance;
+      phase_ = resume_ == Phase::Overshoot && tech_ >= 0 ? Phase::Overshoot : Phase::Advance;
       stall_insertion_ = insertion_;
-      stall_sigma_ = sigma;
+      stall_sigma_ = s_ref;
     }
   }
   if (phase_ == Phase::Hold && now - hold_start_ >= p_.hold_time) phase_ = Phase::Done;
+  // The pull-back junction's state after the transitions.
+  const PathJunction* TS = tech_ >= 0 && (phase_ == Phase::Overshoot || phase_ == Phase::Turn || phase_ == Phase::PullBack ||
+                                          (phase_ == Phase::Retract && resume_ == Phase::Overshoot))
+                               ? &plan_.junctions[static_cast<std::size_t>(tech_)]
+                               : nullptr;
 
   // --- rotation: the tip's bend towards the branch to enter, or back to the centre ---
   double want_rate = 0.0;
   bool steering = false;
   Eigen::Vector3d bend, shaft;
   tip_bend(ctx.state, bend, shaft);
-  if (have_output && !bend.isZero() && (phase_ == Phase::Advance || phase_ == Phase::Align || phase_ == Phase::Retract)) {
+  const bool rotating_phase = phase_ == Phase::Advance || phase_ == Phase::Align || phase_ == Phase::Retract ||
+                              phase_ == Phase::Overshoot || phase_ == Phase::Turn || phase_ == Phase::PullBack;
+  if (have_output && !bend.isZero() && rotating_phase) {
     Eigen::Vector3d want = Eigen::Vector3d::Zero();
     double offset = 0.0;
-    if (approaching) {
+    if (TS && (phase_ == Phase::Turn || phase_ == Phase::PullBack)) {
+      want = perpendicular_unit(TS->steer, shaft);  // the tip up against the roof, towards the ostia
+      offset = offset_angle_;
+    } else if (TS) {
+      // Over the curve and past the ostia: the tip towards the continuation
+      // ahead (the inner curvature), away from the roof.
+      want = perpendicular_unit(polyline_point(TS->over, over.sigma + p_.overshoot_lookahead) - tip, shaft);
+      offset = offset_angle_;
+    } else if (approaching) {
       want = perpendicular_unit(J->steer, shaft);
       offset = offset_angle_;
     } else if (phase_ != Phase::Retract && proj.distance > p_.centering_band * proj.radius) {
@@ -356,6 +537,8 @@ Input Autopilot::next(const ControlContext& ctx, Aux& aux) noexcept {
         phase_ = Phase::Advance;
       } else if (phase_ == Phase::Align && now - align_since_ > p_.align_timeout) {
         start_retract(level - p_.approach_distance);  // the tip does not turn here: try again from below
+      } else if (phase_ == Phase::Turn && (std::abs(error) <= 0.5 * p_.align_tolerance || now - turn_since_ > p_.align_timeout)) {
+        phase_ = Phase::PullBack;  // pointing at the roof (or as near as it turns here): pull back along it
       }
     }
   }
@@ -364,6 +547,7 @@ Input Autopilot::next(const ControlContext& ctx, Aux& aux) noexcept {
     rotation_at_ref_ = rotation_;
     tip_angle_accum_ = 0.0;
     if (phase_ == Phase::Align) phase_ = Phase::Advance;
+    if (phase_ == Phase::Turn) phase_ = Phase::PullBack;
   }
   const double dw = p_.rotation_acceleration * dt_;
   rotation_rate_ = std::clamp(want_rate, rotation_rate_ - dw, rotation_rate_ + dw);
@@ -371,13 +555,17 @@ Input Autopilot::next(const ControlContext& ctx, Aux& aux) noexcept {
 
   // --- insertion speed ------------------------------------------------------------
   double want_speed = 0.0;
-  if (phase_ == Phase::Advance) {
+  if (phase_ == Phase::Advance || phase_ == Phase::Overshoot) {
     want_speed = p_.cruise_speed;
-    if (approaching || target_distance < p_.final_distance + plan_.success_radius) want_speed = p_.approach_speed;
+    if (approaching || phase_ == Phase::Overshoot || target_distance < p_.final_distance + plan_.success_radius ||
+        (engaged_ >= 0 && J == nullptr && sigma < plan_.junctions[static_cast<std::size_t>(engaged_)].ostium_sigma + p_.approach_distance))
+      want_speed = p_.approach_speed;
     // Resistance building up: slow down before it reaches the threshold.
     if (have_output && out.axial_force_N > 0.5 * p_.force_threshold) want_speed = std::min(want_speed, p_.approach_speed * 0.5);
   } else if (phase_ == Phase::Retract) {
     want_speed = -p_.retract_speed;
+  } else if (phase_ == Phase::PullBack) {
+    want_speed = -p_.pullback_speed;
   }
   const double dv = p_.acceleration * dt_;
   speed_ = std::clamp(want_speed, speed_ - dv, speed_ + dv);
@@ -390,8 +578,11 @@ Input Autopilot::next(const ControlContext& ctx, Aux& aux) noexcept {
   // --- imaging --------------------------------------------------------------------
   if (std::abs(speed_) > 1e-6 || std::abs(rotation_rate_) > 1e-6) last_motion_time_ = now;
   aux.fluoroscopy_on = now - last_motion_time_ <= p_.fluoro_tail;
-  if (approaching && jn >= 0 && !puffed_[static_cast<std::size_t>(jn)] && p_.contrast_puff_volume > 0.0) {
-    puffed_[static_cast<std::size_t>(jn)] = 1;
+  // A puff on approaching each steered junction (for a pull-back junction: when
+  // the tip turns to the roof, opacifying the ostia it is pulled back along).
+  const int puff_j = phase_ == Phase::Turn && tech_ >= 0 ? tech_ : (approaching ? jn : -1);
+  if (puff_j >= 0 && !puffed_[static_cast<std::size_t>(puff_j)] && p_.contrast_puff_volume > 0.0) {
+    puffed_[static_cast<std::size_t>(puff_j)] = 1;
     puff_end_ = now + p_.contrast_puff_volume / p_.contrast_rate;
   }
   aux.contrast_flow = now < puff_end_ ? p_.contrast_rate : 0.0;
@@ -399,6 +590,5 @@ Input Autopilot::next(const ControlContext& ctx, Aux& aux) noexcept {
 
   return Input{insertion_, rotation_};
 }
-
 
 }  // namespace endo::trainer

@@ -95,7 +95,8 @@ struct AutopilotParams {
   double align_timeout = 3.0;          // s stopped for alignment before pulling back to retry
   double steer_min_angle = 0.35;       // rad, a junction is steered when the child leaves the parent's tangent by more
   double final_distance = 0.015;       // m from the target: approach speed
-  double reach_fraction = 0.6;         // stop when |tip − target| ≤ this × the success radius
+  double reach_fraction = 0.6;         // stop when |tip − target| ≤ this × the success radius (or
+                                       // within the success radius once the tip's σ has passed the target's)
   double hold_time = 1.0;              // s held at the target before finished()
   double force_threshold = 0.6;        // N, axial force at the hand that stops the advance
   double stall_window = 0.008;         // m of insertion over which the tip must progress
@@ -118,10 +119,31 @@ struct AutopilotParams {
   double fluoro_tail = 0.3;            // s fluoroscopy stays on after the wire stops
   double contrast_puff_volume = 1e-6;  // m³ per steering junction (1 ml; 0: none)
   double contrast_rate = 2e-6;         // m³/s (2 ml/s)
+  // Selection by pull-back (a side branch off the outer curvature of a curved
+  // main vessel, e.g. a great vessel off the aortic arch's roof; see the header).
+  double pullback_min_turn = 0.35;     // rad, the parent's turn over ±2 r_J around the junction
+  double pullback_outer_alignment = 0.5;  // minimum D_J · (−N̂): the child leaves from the outer curvature
+  double pullback_radius_ratio = 0.8;  // the child's median radius below this × the continuation's
+  double avoid_distance = 0.050;       // m before the ostium level: the tip turned away from the roof
+  double overshoot_distance = 0.040;   // m past the ostium level the tip is taken before pulling back
+  double overshoot_lookahead = 0.015;  // m ahead on the continuation the tip is aimed at while overshooting
+  double overshoot_wrong_margin = 0.006;  // m: wrong_branch_margin while overshooting (the tip slides
+                                       // over the other ostia's mouths; it is in a side branch only this deep)
+  double pullback_speed = 0.004;       // m/s, pulling back along the roof
+  double pullback_past = 0.015;        // m below the ostium level: the pull-back missed the ostium
+  double engage_margin = 0.001;        // m outside the parent's lumen: the tip has dropped into the ostium
 };
 
 // Checks the ranges (hand limits included); throws endo::InputError naming the field.
 void check_autopilot_params(const AutopilotParams& params);
+
+// A point of the path polyline (the path branches' centerline points, each
+// parent cut at the point its path child leaves from).
+struct PathPoint {
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();  // m
+  double sigma = 0.0;                  // m
+  double radius = 0.0;                 // m
+};
 
 // One change of branch along the planned path.
 struct PathJunction {
@@ -135,14 +157,16 @@ struct PathJunction {
   double parent_radius = 0.0;          // m, r_p at the junction
   double turn_angle = 0.0;             // rad, between the parent's approach and the child's direction
   bool steered = false;                // turn_angle > steer_min_angle
-};
-
-// A point of the path polyline (the path branches' centerline points, each
-// parent cut at the point its path child leaves from).
-struct PathPoint {
-  Eigen::Vector3d position = Eigen::Vector3d::Zero();  // m
-  double sigma = 0.0;                  // m
-  double radius = 0.0;                 // m
+  // Pull-back selection (steered junctions whose parent goes on past the junction):
+  double level = 0.0;                  // m, σ of the ostium level, ostium_sigma − parent_radius
+  double continuation_turn = 0.0;      // rad, the parent's turn from 2 r_J before to 2 r_J after the junction
+  double outer_alignment = 0.0;        // D_J · (−N̂), N̂ the direction the parent turns to
+  double child_radius = 0.0;           // m, median radius of the child branch
+  double continuation_radius = 0.0;    // m, median radius of the continuation's first branch
+  bool pullback = false;               // selected by pull-back (see the header)
+  std::vector<PathPoint> over;         // the path up to the junction, then the parent's continuation
+  std::vector<unsigned char> over_branch;  // per centerline branch: 1 when on `over`
+  double overshoot_sigma = 0.0;        // m, σ on `over` the tip is taken to before pulling back
 };
 
 struct AutopilotPlan {
@@ -162,6 +186,8 @@ struct PathProjection {
   Eigen::Vector3d point = Eigen::Vector3d::Zero();
 };
 PathProjection project_on_path(const AutopilotPlan& plan, const Eigen::Vector3d& x) noexcept;
+// The same on any polyline of path points (e.g. PathJunction::over); a polyline of ≥ 2 points.
+PathProjection project_on_polyline(const std::vector<PathPoint>& polyline, const Eigen::Vector3d& x) noexcept;
 // The polyline point at path coordinate σ (clamped to the path).
 Eigen::Vector3d path_point(const AutopilotPlan& plan, double sigma) noexcept;
 
@@ -171,7 +197,7 @@ AutopilotPlan plan_path(const Model& model, const Eigen::Vector3d& target, doubl
 
 class Autopilot final : public Controller {
  public:
-  enum class Phase { Advance, Align, Retract, Hold, Done, GaveUp };
+  enum class Phase { Advance, Align, Retract, Hold, Done, GaveUp, Overshoot, Turn, PullBack };
 
   Autopilot(const Model& model, const Scenario& scenario, std::size_t target_index = 0, AutopilotParams params = {});
   Input next(const ControlContext& context, Aux& aux) noexcept override;
@@ -190,6 +216,7 @@ class Autopilot final : public Controller {
 
  private:
   void start_retract(double to_sigma) noexcept;
+  void next_retry_offset() noexcept;
 
   const Model* model_;
   AutopilotParams p_;
@@ -216,6 +243,11 @@ class Autopilot final : public Controller {
   double last_motion_time_ = -1e9;
   std::vector<unsigned char> puffed_;  // per junction
   double puff_end_ = -1.0;
+  // Pull-back selection.
+  int tech_ = -1;                      // junction being selected by pull-back (its `over` is the reference)
+  int engaged_ = -1;                   // last junction entered by pull-back (passed)
+  Phase resume_ = Phase::Advance;      // phase after a Retract
+  double turn_since_ = 0.0;
 };
 
 }  // namespace endo::trainer

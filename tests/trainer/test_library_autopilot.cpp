@@ -8,15 +8,18 @@
 // every safety item (items every run passes score 100 for all), and the
 // safety group score is strictly higher.
 //
-// Known unsolved (skipped with a message, issue 6 stays open for it):
-// left_common_carotid_access — over the aortic arch the angled 0.035" wire
-// alone does not turn into the left common carotid origin; the autopilot
-// gives up 37 mm from the target (clinically a shaped catheter is used).
-// Each scenario costs about 30 s of CPU (bake, make_model ≈ 14 s, 5 runs of
-// ~20 s simulated at ≈ 8× real time).
+// left_common_carotid_access is selected by pull-back selection (trainer/
+// autopilot.h): its plan must say so (the left common carotid leaves the
+// arch's outer curvature), and the run must enter the left common carotid.
+// Each scenario costs about 30–90 s of CPU (bake, make_model, 5 runs of
+// 20–30 s simulated); the tests below are one per scenario so that ctest runs
+// them side by side.
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cctype>
+#include <string>
+#include <vector>
 #include <cstdio>
 #include <iterator>
 #include <filesystem>
@@ -47,56 +50,79 @@ Score run_and_score(const ScenarioModel& sm, Controller& c, std::vector<Sample>*
   return s;
 }
 
-const char* const kKnownUnsolved[] = {"left_common_carotid_access.yaml"};
+std::vector<std::string> library_files() {
+  std::vector<std::string> files;
+  for (const auto& e : fs::directory_iterator(fs::path(ENDO_SOURCE_DIR) / "scenarios"))
+    if (e.path().extension() == ".yaml") files.push_back(e.path().filename().string());
+  std::sort(files.begin(), files.end());
+  return files;
+}
 
-TEST(LibraryAutopilot, EveryScenarioIsSolvedAndSeparatesCarefulFromNovice) {
+// The issue's three: renal cannulation, carotid access over the arch, one from a CT volume.
+TEST(LibraryAutopilot, TheLibraryHoldsTheIssuesScenarios) {
+  const std::vector<std::string> files = library_files();
+  for (const char* f : {"renal_artery_cannulation.yaml", "left_common_carotid_access.yaml", "ct_renal_from_volume.yaml"})
+    EXPECT_NE(std::find(files.begin(), files.end(), f), files.end()) << f;
+}
+
+class LibraryScenario : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(LibraryScenario, IsSolvedByTheAutopilotAndSeparatesCarefulFromNovice) {
+  const std::string name = GetParam();
   const fs::path root = fs::temp_directory_path() / ("endo_library_autopilot_" + std::to_string(getpid()));
   fs::remove_all(root);
   fs::create_directories(root / "scenarios");
-  std::vector<fs::path> files;
-  for (const auto& e : fs::directory_iterator(fs::path(ENDO_SOURCE_DIR) / "scenarios"))
-    if (e.path().extension() == ".yaml") files.push_back(e.path());
-  std::sort(files.begin(), files.end());
-  ASSERT_GE(files.size(), 3u);
-  for (const auto& f : files) fs::copy_file(f, root / "scenarios" / f.filename());
+  fs::copy_file(fs::path(ENDO_SOURCE_DIR) / "scenarios" / name, root / "scenarios" / name);
   generate_library_volumes(root.string());
   ValidateOptions vo;
   vo.devices_dir = (fs::path(ENDO_SOURCE_DIR) / "assets" / "devices").string();
-  for (const auto& f : files) {
-    SCOPED_TRACE(f.filename().string());
-    if (std::find_if(std::begin(kKnownUnsolved), std::end(kKnownUnsolved),
-                     [&](const char* n) { return f.filename() == n; }) != std::end(kKnownUnsolved)) {
-      std::printf("[ KNOWN    ] %s: not yet solved by the autopilot (see the header)\n", f.filename().c_str());
-      ASSERT_TRUE(validate_scenario_file((root / "scenarios" / f.filename()).string(), vo).empty());
-      continue;
+  const std::string path = (root / "scenarios" / name).string();
+  ASSERT_TRUE(validate_scenario_file(path, vo).empty());
+  const Scenario sc = load_scenario(path, vo);
+  ScenarioModelOptions mo;
+  mo.cache_dir = (fs::path(ENDO_SOURCE_DIR) / "out" / "cache").string();
+  mo.devices_dir = vo.devices_dir;
+  const ScenarioModel sm = build_scenario_model(sc, mo);
+  Autopilot pilot(*sm.model, sm.scenario);
+  if (name == "left_common_carotid_access.yaml") {
+    // The left common carotid leaves the arch's outer curvature (its roof) as a
+    // branch narrower than the aorta going on: selected by pull-back.
+    const AutopilotPlan& plan = pilot.plan();
+    ASSERT_FALSE(plan.junctions.empty());
+    const PathJunction& j = plan.junctions.back();
+    EXPECT_EQ(sm.model->anatomy->centerline.branches[static_cast<std::size_t>(j.child)].name, "left_common_carotid");
+    EXPECT_TRUE(j.pullback);
+    EXPECT_GT(j.outer_alignment, 0.8);
+    EXPECT_GT(j.steer.z(), 0.7);  // the ostium is cranial: the roof
+  }
+  std::vector<Sample> samples;
+  const Score pilot_score = run_and_score(sm, pilot, &samples);
+  EXPECT_TRUE(pilot.reached());
+  ScriptedRun careful_run(make_skill_profile(samples, SkillProfile::Careful, sm.scenario.seed, sm.model->params.dt));
+  const Score careful = run_and_score(sm, careful_run);
+  for (SkillProfile novice : kNoviceProfiles) {
+    ScriptedRun nr(make_skill_profile(samples, novice, sm.scenario.seed, sm.model->params.dt));
+    const Score n = run_and_score(sm, nr);
+    for (std::size_t i = 0; i < n.items.size(); ++i) {
+      if (n.items[i].group != MetricGroup::Safety) continue;
+      EXPECT_GE(pilot_score.items[i].score, n.items[i].score) << "autopilot " << n.items[i].metric << " vs " << skill_profile_name(novice);
+      EXPECT_GE(careful.items[i].score, n.items[i].score) << "careful " << n.items[i].metric << " vs " << skill_profile_name(novice);
     }
-    const std::string path = (root / "scenarios" / f.filename()).string();
-    ASSERT_TRUE(validate_scenario_file(path, vo).empty());
-    const Scenario sc = load_scenario(path, vo);
-    ScenarioModelOptions mo;
-    mo.cache_dir = (fs::path(ENDO_SOURCE_DIR) / "out" / "cache").string();
-    mo.devices_dir = vo.devices_dir;
-    const ScenarioModel sm = build_scenario_model(sc, mo);
-    Autopilot pilot(*sm.model, sm.scenario);
-    std::vector<Sample> samples;
-    const Score pilot_score = run_and_score(sm, pilot, &samples);
-    EXPECT_TRUE(pilot.reached());
-    ScriptedRun careful_run(make_skill_profile(samples, SkillProfile::Careful, sm.scenario.seed, sm.model->params.dt));
-    const Score careful = run_and_score(sm, careful_run);
-    for (SkillProfile novice : kNoviceProfiles) {
-      ScriptedRun nr(make_skill_profile(samples, novice, sm.scenario.seed, sm.model->params.dt));
-      const Score n = run_and_score(sm, nr);
-      for (std::size_t i = 0; i < n.items.size(); ++i) {
-        if (n.items[i].group != MetricGroup::Safety) continue;
-        EXPECT_GE(pilot_score.items[i].score, n.items[i].score) << "autopilot " << n.items[i].metric << " vs " << skill_profile_name(novice);
-        EXPECT_GE(careful.items[i].score, n.items[i].score) << "careful " << n.items[i].metric << " vs " << skill_profile_name(novice);
-      }
-      EXPECT_GT(pilot_score.safety, n.safety) << "autopilot vs " << skill_profile_name(novice);
-      EXPECT_GT(careful.safety, n.safety) << "careful vs " << skill_profile_name(novice);
-    }
+    EXPECT_GT(pilot_score.safety, n.safety) << "autopilot vs " << skill_profile_name(novice);
+    EXPECT_GT(careful.safety, n.safety) << "careful vs " << skill_profile_name(novice);
+    std::printf("[ SCORES   ] %s: autopilot safety %.1f, careful %.1f, %s %.1f\n", name.c_str(), pilot_score.safety,
+                careful.safety, skill_profile_name(novice), n.safety);
   }
   fs::remove_all(root);
 }
+
+INSTANTIATE_TEST_SUITE_P(Library, LibraryScenario, ::testing::ValuesIn(library_files()),
+                         [](const ::testing::TestParamInfo<std::string>& info) {
+                           std::string n = fs::path(info.param).stem().string();
+                           for (char& c : n)
+                             if (!std::isalnum(static_cast<unsigned char>(c))) c = '_';
+                           return n;
+                         });
 
 }  // namespace
 }  // namespace endo::trainer
