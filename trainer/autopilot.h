@@ -69,7 +69,44 @@
 //                give_up_time or max_retries retries.
 //   imaging      fluoroscopy on while the wire moves and fluoro_tail after; a
 //                contrast puff (contrast_puff_volume at contrast_rate) on
-//                entering the approach zone of each steered junction.
+//                entering the approach zone of each steered junction (for a
+//                pull-back junction: when the tip turns to the roof).
+//
+// Pull-back selection (the femoral approach to the great vessels of the arch:
+// over the arch into the ascending aorta, the angled tip turned cranially,
+// pulled back along the roof until it drops into the wanted ostium). Plan: a
+// steered junction J whose parent goes on past it gets a reference polyline
+// `over`: the path up to J, then the parent's continuation (the rest of the
+// parent branch, then at each branch end its widest child by median radius —
+// the main vessel going on), long enough to reach overshoot_distance past the
+// ostium level. With t0 the direction over the 2 r_J before J and t1 over the
+// 2 r_J after it, the parent turns by acos(t0·t1) towards N̂ = (t1 − t0)/|t1 − t0|.
+// J is selected by pull-back when the parent turns by ≥ pullback_min_turn, the
+// child leaves from the outer curvature (D_J · (−N̂) ≥ pullback_outer_alignment)
+// and the child is a side branch (median radius < pullback_radius_ratio × the
+// continuation's). Per step, with σ_o the tip's σ on `over`:
+//   overshoot    from avoid_distance before the ostium level (of the first such
+//                junction ahead: the other ostia on the way are passed too) at
+//                approach_speed, the tip's bend aimed at the point
+//                overshoot_lookahead ahead on `over` (the inner curvature,
+//                away from the roof), to σ_o = level + overshoot_distance.
+//                Off `over` (another side branch) deeper than
+//                overshoot_wrong_margin: pull back retract_distance, go on.
+//   turn         stopped; the bend turned to D_J (cranial: the roof) within
+//                align_tolerance/2 or for at most align_timeout.
+//   pull-back    at pullback_speed, holding the bend on D_J; a wrong vessel the
+//                tip drops into is pulled out of by the pull-back itself. Past
+//                level − pullback_past without engaging: overshoot again with
+//                the next retry rotation offset.
+//   engaged      (in any of the three) the step's nearest centerline branch is
+//                a path branch past J and the tip is more than engage_margin
+//                outside `over`'s lumen: J counts as passed and the advance
+//                goes on along the path (centering in the branch). Should the
+//                tip come back out into the main vessel (prolapse), J is
+//                selected again from the overshoot.
+// The target counts as reached at reach_fraction × the success radius, or
+// within the success radius once the tip's σ has passed the target's (a tip
+// riding the wall passes beside the centerline point).
 #pragma once
 
 #include <cstddef>

@@ -109,6 +109,36 @@ TEST(Autopilot, PlanFollowsTheBranchTreeFromTheEntryToTheTarget) {
   EXPECT_NEAR(plan.polyline.back().sigma, plan.offset.back() + a.centerline.branches[static_cast<std::size_t>(plan.branches[2])].points.back().arclength, 1e-12);
 }
 
+// Pull-back selection's geometry on the renal path: each junction's reference
+// polyline is the path up to the junction and then the parent going on past
+// it; neither junction qualifies — the aorta is wider than the left common
+// iliac it would continue into, and the aorta runs straight past the renal
+// ostium — so the renal artery is entered forwards.
+TEST(Autopilot, RenalJunctionsAreNotSelectedByPullBack) {
+  const ScenarioModel& sm = small_renal_scenario();
+  const anatomy::CenterlineGraph& g = sm.model->anatomy->centerline;
+  const AutopilotPlan plan = plan_path(*sm.model, sm.scenario.targets[0].point, sm.scenario.targets[0].success_radius);
+  ASSERT_EQ(plan.junctions.size(), 2u);
+  for (const PathJunction& j : plan.junctions) {
+    EXPECT_FALSE(j.pullback);
+    ASSERT_GE(j.over.size(), 2u);
+    EXPECT_LT((j.over.front().position - plan.polyline.front().position).norm(), 1e-15);
+    for (std::size_t i = 1; i < j.over.size(); ++i) ASSERT_GE(j.over[i].sigma, j.over[i - 1].sigma) << i;
+    EXPECT_NEAR(j.level, j.ostium_sigma - j.parent_radius, 1e-15);
+    EXPECT_EQ(j.over_branch[static_cast<std::size_t>(j.parent)], 1);
+    EXPECT_EQ(j.over_branch[static_cast<std::size_t>(j.child)], 0);
+  }
+  // iliac → aorta: the continuation is the left common iliac, narrower than the aorta.
+  const PathJunction& bif = plan.junctions[0];
+  EXPECT_GT(bif.child_radius, bif.continuation_radius / AutopilotParams{}.pullback_radius_ratio);
+  // aorta → left renal: the aorta goes on straight above the renal ostium (the
+  // extracted centerline's short kinks at the junction keep the turn below 0.35 rad).
+  const PathJunction& renal = plan.junctions[1];
+  EXPECT_EQ(g.branches[static_cast<std::size_t>(renal.parent)].name, "aorta");
+  EXPECT_LT(renal.continuation_turn, AutopilotParams{}.pullback_min_turn);
+  EXPECT_GT(renal.over.back().sigma, renal.level + AutopilotParams{}.overshoot_distance);
+}
+
 TEST(Autopilot, ProjectionOnThePathReturnsThePolylinePoints) {
   const ScenarioModel& sm = small_renal_scenario();
   const AutopilotPlan plan = plan_path(*sm.model, sm.scenario.targets[0].point, sm.scenario.targets[0].success_radius);
@@ -215,6 +245,12 @@ TEST(Autopilot, RejectsInputsBeyondAHandsLimits) {
   EXPECT_THROW(Autopilot(*sm.model, sm.scenario, 0, p), endo::InputError);
   p = AutopilotParams{};
   p.max_rotation_rate = 4.0;
+  EXPECT_THROW(Autopilot(*sm.model, sm.scenario, 0, p), endo::InputError);
+  p = AutopilotParams{};
+  p.pullback_speed = 0.06;
+  EXPECT_THROW(Autopilot(*sm.model, sm.scenario, 0, p), endo::InputError);
+  p = AutopilotParams{};
+  p.pullback_outer_alignment = 1.5;
   EXPECT_THROW(Autopilot(*sm.model, sm.scenario, 0, p), endo::InputError);
   EXPECT_THROW(Autopilot(*sm.model, sm.scenario, 1), endo::InputError);  // one target only
 }

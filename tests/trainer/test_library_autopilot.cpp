@@ -18,6 +18,8 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cmath>
+#include <numbers>
 #include <string>
 #include <vector>
 #include <cstdio>
@@ -25,6 +27,7 @@
 #include <filesystem>
 #include <unistd.h>
 
+#include "tests/allocation_counter.h"
 #include "trainer/autopilot.h"
 #include "trainer/library.h"
 #include "trainer/offline.h"
@@ -49,6 +52,37 @@ Score run_and_score(const ScenarioModel& sm, Controller& c, std::vector<Sample>*
   if (keep) *keep = std::move(r.samples);
   return s;
 }
+
+// The autopilot as the session sees it, watched: heap allocations inside
+// next() (none allowed: it runs in the haptic step), the hand's limits on every
+// command, and the phases it went through.
+class WatchedPilot final : public Controller {
+ public:
+  explicit WatchedPilot(Autopilot& pilot) : pilot_(pilot) {}
+  Input next(const ControlContext& c, Aux& aux) noexcept override {
+    const long before = test_support::heap_allocations();
+    const Input in = pilot_.next(c, aux);
+    allocations += test_support::heap_allocations() - before;
+    if (c.step > 0) {
+      max_speed = std::max(max_speed, std::abs(in.insertion_m - last_.insertion_m) / c.model.params.dt);
+      max_rotation_rate = std::max(max_rotation_rate, std::abs(in.rotation_rad - last_.rotation_rad) / c.model.params.dt);
+    }
+    last_ = in;
+    phases |= 1u << static_cast<unsigned>(pilot_.phase());
+    return in;
+  }
+  bool finished() const noexcept override { return pilot_.finished(); }
+  const char* source_name() const noexcept override { return pilot_.source_name(); }
+  bool visited(Autopilot::Phase p) const { return (phases >> static_cast<unsigned>(p)) & 1u; }
+
+  long allocations = 0;
+  double max_speed = 0.0, max_rotation_rate = 0.0;
+  unsigned phases = 0;
+
+ private:
+  Autopilot& pilot_;
+  Input last_;
+};
 
 std::vector<std::string> library_files() {
   std::vector<std::string> files;
@@ -96,8 +130,14 @@ TEST_P(LibraryScenario, IsSolvedByTheAutopilotAndSeparatesCarefulFromNovice) {
     EXPECT_GT(j.steer.z(), 0.7);  // the ostium is cranial: the roof
   }
   std::vector<Sample> samples;
-  const Score pilot_score = run_and_score(sm, pilot, &samples);
+  WatchedPilot watched(pilot);
+  const Score pilot_score = run_and_score(sm, watched, &samples);
   EXPECT_TRUE(pilot.reached());
+  EXPECT_EQ(watched.allocations, 0);
+  EXPECT_LE(watched.max_speed, 0.05 * (1 + 1e-9));                        // m/s, a hand's insertion speed
+  EXPECT_LE(watched.max_rotation_rate, std::numbers::pi * (1 + 1e-9));    // rad/s
+  if (name == "left_common_carotid_access.yaml") EXPECT_TRUE(watched.visited(Autopilot::Phase::Overshoot));
+  else EXPECT_FALSE(watched.visited(Autopilot::Phase::Overshoot));  // no pull-back junction on a renal path
   ScriptedRun careful_run(make_skill_profile(samples, SkillProfile::Careful, sm.scenario.seed, sm.model->params.dt));
   const Score careful = run_and_score(sm, careful_run);
   for (SkillProfile novice : kNoviceProfiles) {
