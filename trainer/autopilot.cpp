@@ -400,7 +400,7 @@ Input Autopilot::next(const ControlContext& ctx, Aux& aux) noexcept {
       reach_time_ = now;
     }
   }
-  if ((phase_ == Phase::Overshoot || phase_ == Phase::Turn || phase_ == Phase::PullBack) && T) {
+  if ((phase_ == Phase::PullBack || ((phase_ == Phase::Overshoot || phase_ == Phase::Turn) && p_.engage_on_overshoot)) && T) {
     // Engaged: the image shows the tip in a path branch past the junction,
     // outside the parent's lumen (dropped into the ostium while pulled back
     // along the roof, or already while taken over it). A wrong vessel engaged

@@ -169,6 +169,7 @@ struct AutopilotParams {
   double pullback_speed = 0.004;       // m/s, pulling back along the roof
   double pullback_past = 0.015;        // m below the ostium level: the pull-back missed the ostium
   double engage_margin = 0.001;        // m outside the parent's lumen: the tip has dropped into the ostium
+  bool engage_on_overshoot = true;     // take the branch when the tip drops into it already on the way over
 };
 
 // Checks the ranges (hand limits included); throws endo::InputError naming the field.
