@@ -365,11 +365,11 @@ Input Autopilot::next(const ControlContext& ctx, Aux& aux) noexcept {
     }
   const double level = J ? J->level : std::numeric_limits<double>::infinity();
   const bool approaching = J && J->steered && !J->pullback && sigma > level - p_.approach_distance;
-  // Pull-back selection: the tip's place on the path up to the junction and
-  // the parent's continuation past it.
-  // The ostia before it (e.g. the arch's other great vessels) are passed with
-  // the tip turned away from them: the zone starts avoid_distance before the
-  // junction's ostium level, whichever junction comes next.
+  // Pull-back selection starts avoid_distance before the ostium level of the
+  // first pull-back junction ahead, whichever junction comes next: the ostia
+  // before it (e.g. the arch's other great vessels) are passed with the tip
+  // aimed along the continuation, away from them. From then on the tip's place
+  // is read on the junction's `over` (the path up to it and the parent going on).
   if (phase_ == Phase::Advance && J)
     for (std::size_t j = static_cast<std::size_t>(jn); j < plan_.junctions.size(); ++j) {
       const PathJunction& P = plan_.junctions[j];
