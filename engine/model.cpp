@@ -123,6 +123,7 @@ void check_contact_bake(const ContactBake& c, const anatomy::AnatomyModel& anato
     throw InputError(where, "space boxes of leaf size " + std::to_string(B.leaf_size),
                      "leaf size " + std::to_string(box_leaf_size) + " (ModelParams::box_leaf_size)");
   if (B.facet_order.size() != nf) mismatch(where, "boxes.facet_order", B.facet_order.size(), nf);
+  if (B.facet_normals.size() != nf) mismatch(where, "boxes.facet_normals", B.facet_normals.size(), nf);
   std::vector<char> seen(nf, 0);
   for (int f : B.facet_order) {
     if (f < 0 || static_cast<std::size_t>(f) >= nf || seen[static_cast<std::size_t>(f)])

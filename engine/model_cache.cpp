@@ -27,7 +27,7 @@ static_assert(sizeof(contact::Obb) == 15 * sizeof(double),
               "Obb changed: update the contact cache (model_cache.cpp) and bump kContactCacheVersion");
 static_assert(sizeof(contact::SpaceBoxNode) == sizeof(contact::Obb) + 4 * sizeof(int),
               "SpaceBoxNode changed: update the contact cache (model_cache.cpp) and bump kContactCacheVersion");
-static_assert(sizeof(contact::SpaceBoxes) == 4 * sizeof(std::vector<int>) + 8 + 8 + 8,
+static_assert(sizeof(contact::SpaceBoxes) == 5 * sizeof(std::vector<int>) + 8 + 8 + 8,
               "SpaceBoxes changed: update the contact cache (model_cache.cpp) and bump kContactCacheVersion");
 static_assert(sizeof(ContactBake) ==
                   sizeof(std::vector<int>) + sizeof(contact::SpaceBoxes) + sizeof(contact::CondensedWall),
@@ -39,7 +39,7 @@ static_assert(detail::aggregate_member_count<contact::Obb>() == 3,
               "Obb changed: update the contact cache (model_cache.cpp) and bump kContactCacheVersion");
 static_assert(detail::aggregate_member_count<contact::SpaceBoxNode>() == 4,
               "SpaceBoxNode changed: update the contact cache (model_cache.cpp) and bump kContactCacheVersion");
-static_assert(detail::aggregate_member_count<contact::SpaceBoxes>() == 7,
+static_assert(detail::aggregate_member_count<contact::SpaceBoxes>() == 8,
               "SpaceBoxes changed: update the contact cache (model_cache.cpp) and bump kContactCacheVersion");
 static_assert(detail::aggregate_member_count<ContactBake>() == 3,
               "ContactBake changed: update the contact cache (model_cache.cpp) and bump kContactCacheVersion");
@@ -118,6 +118,7 @@ void put_boxes(BinaryWriter& w, const contact::SpaceBoxes& b) {
   w.put(b.leaf_size);
   w.put(b.scale);
   w.put(b.max_depth);
+  w.put_vector(vec3s(b.facet_normals));
 }
 
 contact::SpaceBoxes get_boxes(BinaryReader& r) {
@@ -140,6 +141,7 @@ contact::SpaceBoxes get_boxes(BinaryReader& r) {
   b.leaf_size = r.get<int>();
   b.scale = r.get<double>();
   b.max_depth = r.get<int>();
+  b.facet_normals = vec3s(r.get_vector<Arr3>());
   return b;
 }
 

@@ -39,7 +39,7 @@
 
 namespace endo {
 
-inline constexpr std::uint32_t kContactCacheVersion = 1;
+inline constexpr std::uint32_t kContactCacheVersion = 2;  // 2: SpaceBoxes::facet_normals
 
 namespace detail {
 // Member count of an aggregate: the largest N for which T{x₁, …, x_N} compiles

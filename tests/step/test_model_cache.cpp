@@ -33,12 +33,12 @@ using step_testing::renal_anatomy;
 // The structures the cache stores, pinned (see model_cache.cpp): a new member
 // must be added to the cache, to the comparisons below and to these counts.
 static_assert(detail::aggregate_member_count<contact::CondensedWall>() == 8);
-static_assert(detail::aggregate_member_count<contact::SpaceBoxes>() == 7);
+static_assert(detail::aggregate_member_count<contact::SpaceBoxes>() == 8);
 static_assert(detail::aggregate_member_count<contact::SpaceBoxNode>() == 4);
 static_assert(detail::aggregate_member_count<contact::Obb>() == 3);
 static_assert(detail::aggregate_member_count<ContactBake>() == 3);
 static_assert(sizeof(contact::CondensedWall) == 176);
-static_assert(sizeof(contact::SpaceBoxes) == 120);
+static_assert(sizeof(contact::SpaceBoxes) == 144);
 static_assert(sizeof(contact::SpaceBoxNode) == 136);
 
 class TempDir {
@@ -84,6 +84,7 @@ void expect_identical(const ContactBake& a, const ContactBake& b) {
   EXPECT_EQ(x.leaf_size, y.leaf_size);
   EXPECT_TRUE(same_bits(x.scale, y.scale));
   EXPECT_EQ(x.max_depth, y.max_depth);
+  EXPECT_TRUE(same_bytes(x.facet_normals, y.facet_normals));
   const contact::CondensedWall &v = a.wall, &w = b.wall;
   EXPECT_EQ(v.lumen_vertex_count, w.lumen_vertex_count);
   EXPECT_TRUE(same_bytes(v.vertex_compliance, w.vertex_compliance));
@@ -319,6 +320,9 @@ TEST(ModelCache, ProductsThatDoNotFitTheAnatomyAreRefused) {
   c = built_contact();
   c.wall.edge_normal_compliance.pop_back();
   expect_refused(c, "wall.edge_normal_compliance of size");
+  c = built_contact();
+  c.boxes.facet_normals.pop_back();
+  expect_refused(c, "boxes.facet_normals of size");
   c = built_contact();
   c.boxes.leaf_size = 4;
   expect_refused(c, "leaf size 4");
