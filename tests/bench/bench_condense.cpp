@@ -30,6 +30,7 @@
 #include "engine/error.h"
 #include "engine/guidewire/device.h"
 #include "engine/model.h"
+#include "engine/model_cache.h"
 #include "tests/step/step_fixtures.h"
 
 namespace {
@@ -175,6 +176,28 @@ void BM_MakeModelRenalScenario(benchmark::State& state) {
   state.counters["ru_maxrss [MB]"] = maxrss_mb();
 }
 BENCHMARK(BM_MakeModelRenalScenario)->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
+
+// make_model through the contact cache (engine/model_cache.h) on the same
+// anatomy, the entry warm (written first, outside the timing, when absent):
+// key (content digest of the anatomy), load and check, rod. Counters: each
+// phase's CPU time, peak RSS during the call.
+void BM_MakeModelFromContactCacheRenalScenario(benchmark::State& state) {
+  const auto& a = renal();
+  const guidewire::DeviceParams device =
+      guidewire::load_device_preset_by_name(std::string(ENDO_SOURCE_DIR) + "/assets/devices", "standard_035_angled");
+  ModelCacheInfo warmup;
+  make_model_cached(a, device, ModelParams{}, cache_dir(), &warmup);
+  for (auto _ : state) {
+    const bool reset = reset_peak_rss();
+    ModelCacheInfo info;
+    const Model m = make_model_cached(a, device, ModelParams{}, cache_dir(), &info);
+    benchmark::DoNotOptimize(m.boxes);
+    state.counters["peak RSS during [MB]"] = reset ? peak_rss_mb() : -1.0;
+    if (!info.from_cache) state.SkipWithError(("contact cache not used: " + info.warning).c_str());
+    for (const ModelPhase& p : info.phases) state.counters[p.name + " CPU [s]"] = p.cpu_seconds;
+  }
+}
+BENCHMARK(BM_MakeModelFromContactCacheRenalScenario)->Iterations(3)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // The step tests' phantom (tests/step/step_fixtures.h: cropped renal, 0.8 mm)
 // decimated to range(0) lumen facets (0: undecimated), as the step fixtures
