@@ -123,15 +123,16 @@ std::string bar(double fraction, int width = 28) {
 // where the time went.
 void print_model_start(const endo::trainer::ScenarioModel& sm) {
   if (!sm.model_cache.warning.empty()) std::fprintf(stderr, "warning: %s\n", sm.model_cache.warning.c_str());
-  double total = 0.0;
+  double total = 0.0, cpu = 0.0;
   std::string parts;
   for (const endo::ModelPhase& p : sm.phases) {
     total += p.seconds;
+    cpu += p.cpu_seconds;
     char buf[128];
     std::snprintf(buf, sizeof buf, "%s%s %.2f s", parts.empty() ? "" : ", ", p.name.c_str(), p.seconds);
     parts += buf;
   }
-  std::fprintf(stderr, "model start: %.2f s (%s)\n", total, parts.c_str());
+  std::fprintf(stderr, "model start: %.2f s, %.2f s CPU (%s)\n", total, cpu, parts.c_str());
 }
 
 std::function<void(const BakeStage&, int, int, bool)> bake_progress_printer() {
