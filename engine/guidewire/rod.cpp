@@ -275,32 +275,6 @@ struct EdgeGeom {
   return 0.5 * EA * eps * eps * lb;
 }
 
-// Hessian of s = w·κb for κb = 2 (e0×e1)/D, D = |ē0||ē1| + e0·e1, over (e0, e1):
-// s = N/D with N = 2 w·(e0×e1) bilinear, D bilinear (quotient rule twice).
-Eigen::Matrix<double, 6, 6> kappa_hessian(const Vec3& e0, const Vec3& e1, double D, const Vec3& w) {
-  Eigen::Matrix<double, 6, 1> gN, gD;
-  gN.head<3>() = 2.0 * e1.cross(w);
-  gN.tail<3>() = 2.0 * w.cross(e0);
-  gD.head<3>() = e1;
-  gD.tail<3>() = e0;
-  const double N = 2.0 * w.dot(e0.cross(e1));
-  // HN/D − (gN gDᵀ + gD gNᵀ)/D² − (N/D²) HD + (2N/D³) gD gDᵀ, with HN = 2 [[0, −[w]×], [[w]×, 0]]
-  // and HD = [[0, I], [I, 0]] written into their blocks (reciprocals instead of divisions).
-  const double iD = 1.0 / D, iD2 = iD * iD;
-  Eigen::Matrix<double, 6, 6> H;
-  H.noalias() = ((2.0 * N * iD2 * iD) * gD - iD2 * gN) * gD.transpose();
-  H.noalias() -= (iD2 * gD) * gN.transpose();
-  const Mat3 sw = (2.0 * iD) * skew(w);
-  const double nd = N * iD2;
-  H.block<3, 3>(0, 3) -= sw;
-  H.block<3, 3>(3, 0) += sw;
-  for (int k = 0; k < 3; ++k) {
-    H(k, 3 + k) -= nd;
-    H(3 + k, k) -= nd;
-  }
-  return H;
-}
-
 // Bending and twist at interior node i (1 … N−2), over local variables
 // v = (e0, e1, θ0, θ1), e0 = x_i − x_{i−1}, e1 = x_{i+1} − x_i, then mapped onto the
 // contiguous dof block (x_{i−1}, θ_{i−1}, x_i, θ_i, x_{i+1}) starting at 4(i−1).
@@ -314,12 +288,46 @@ Eigen::Matrix<double, 6, 6> kappa_hessian(const Vec3& e0, const Vec3& e1, double
 //   ∂u/∂e = −[u]×[a]×/ℓ,  ∂u/∂θ = a×u,  ∂²u/∂θ² = −u,
 //   κb·∂²u/∂e² = (a gᵀ + g aᵀ + [a]×ᵀ(sym(κb uᵀ) − (κb·u) I)[a]×)/ℓ²,  g = a×(u×κb),
 //   κb·∂²u/∂e∂θ = −a×((a×u)×κb)/ℓ.
+// κb = 2 (e0×e1)/D, D = |ē0||ē1| + e0·e1: ∂κb/∂e0 = (−2[e1]× − κb e1ᵀ)/D,
+// ∂κb/∂e1 = (2[e0]× − κb e0ᵀ)/D, and w·∂²κb = ∂²(N/D) with N = 2 w·(e0×e1), D bilinear
+// (quotient rule twice).
 // Twist (Bergou 2008 §4.2.2, 2010 appendix): E = GJ m²/l̄, m = θ1 − θ0 + m_ref with
 // ∂m_ref/∂e_j = κb_g/(2|e_j|), κb_g = 2 t0×t1/(1 + t0·t1). Its Hessian is the symmetric
 // part of the derivative of that gradient (the antisymmetric rest is the holonomy of
 // parallel transport, which the anchored frame does not see).
+//
+// The Hessian over v is accumulated as its blocks (E00, E01, E11 over the edges, P over
+// edge × angle, T over the angles; the lower blocks follow by symmetry), and only the
+// upper triangle of the 11 × 11 block is written (H11(a, b), a ≤ b; the sinks mirror it).
+struct BendHess {
+  Mat3 E00, E01, E11;     // ∂²E/∂e0², ∂²E/∂e0∂e1, ∂²E/∂e1²
+  Vec3 P[2][2];           // P[j][k] = ∂²E/∂e_j∂θ_k
+  double T00, T01, T11;   // ∂²E/∂θ_j∂θ_k
+};
+
+// M ± a bᵀ, written out (g++ 12 -O2 leaves Eigen's 3 × 3 outer-product loops rolled;
+// measured: the bending element spent most of its time in that loop overhead).
+inline void outer_add(Mat3& M, const Vec3& a, const Vec3& b) {
+  M(0, 0) += a(0) * b(0); M(0, 1) += a(0) * b(1); M(0, 2) += a(0) * b(2);
+  M(1, 0) += a(1) * b(0); M(1, 1) += a(1) * b(1); M(1, 2) += a(1) * b(2);
+  M(2, 0) += a(2) * b(0); M(2, 1) += a(2) * b(1); M(2, 2) += a(2) * b(2);
+}
+inline void outer_sub(Mat3& M, const Vec3& a, const Vec3& b) {
+  M(0, 0) -= a(0) * b(0); M(0, 1) -= a(0) * b(1); M(0, 2) -= a(0) * b(2);
+  M(1, 0) -= a(1) * b(0); M(1, 1) -= a(1) * b(1); M(1, 2) -= a(1) * b(2);
+  M(2, 0) -= a(2) * b(0); M(2, 1) -= a(2) * b(1); M(2, 2) -= a(2) * b(2);
+}
+
+// (∂κb/∂e0)ᵀ v and (∂κb/∂e1)ᵀ v.
+inline Vec3 dk0t_mul(const Vec3& e1, const Vec3& kb, double iD, const Vec3& v) {
+  return iD * (2.0 * e1.cross(v) - kb.dot(v) * e1);
+}
+inline Vec3 dk1t_mul(const Vec3& e0, const Vec3& kb, double iD, const Vec3& v) {
+  return iD * (2.0 * v.cross(e0) - kb.dot(v) * e0);
+}
+
 [[gnu::flatten]] double bend_twist_element(const RodModel& m, const RodState& s, const EdgeGeom& g, int i, bool hess,
-                          Vec11& G11, Mat11& H11, double* e_bend, double* e_twist) {
+                                           Vec11& G11, Mat11& H11, double* e_bend, double* e_twist) {
   const size_t ii = static_cast<size_t>(i);
   const Vec3& e0 = (*g.e)[ii - 1];
   const Vec3& e1 = (*g.e)[ii];
@@ -328,76 +336,111 @@ Eigen::Matrix<double, 6, 6> kappa_hessian(const Vec3& e0, const Vec3& e1, double
   const double D = lb0 * lb1 + e0.dot(e1);
   const double iD = 1.0 / D;
   const Vec3 kb = (2.0 * iD) * e0.cross(e1);
-  const Mat3 dk0 = (-2.0 * skew(e1) - kb * e1.transpose()) * iD;
-  const Mat3 dk1 = (2.0 * skew(e0) - kb * e0.transpose()) * iD;
 
-  Vec8 g8 = Vec8::Zero();
-  Mat8 H8 = Mat8::Zero();
+  Vec3 g0 = Vec3::Zero(), g1 = Vec3::Zero();  // ∂E/∂e0, ∂E/∂e1
+  double gt[2] = {0.0, 0.0};                  // ∂E/∂θ0, ∂E/∂θ1
+  BendHess Hb;
+  if (hess) {
+    Hb.E00.setZero();
+    Hb.E01.setZero();
+    Hb.E11.setZero();
+    for (auto& row : Hb.P)
+      for (auto& p : row) p.setZero();
+    Hb.T00 = Hb.T01 = Hb.T11 = 0.0;
+  }
   Vec3 wsum = Vec3::Zero();
   double Eb = 0.0;
+  const double kr = s.kappa_release[ii];
   for (int j = 0; j < 2; ++j) {
     const size_t ej = ii - 1 + static_cast<size_t>(j);
     const Vec3& a = (*g.t)[ej];
-    const double l = (*g.len)[ej];
-    const double il = 1.0 / l;
+    const double il = 1.0 / (*g.len)[ej];
     const double c = m.EI[ej] / lbar;
-    Vec3 wj = Vec3::Zero();
-    for (int comp = 0; comp < 2; ++comp) {
-      const Vec3 u = comp == 0 ? Vec3((*g.m2)[ej]) : Vec3(-(*g.m1)[ej]);
-      const double f = kb.dot(u);
-      const double r = f - s.kappa_release[ii] * m.kappa_bar[ii](comp);
-      Eb += 0.5 * c * r * r;
-      Vec8 gf;
-      gf.segment<3>(0) = dk0.transpose() * u;
-      gf.segment<3>(3) = dk1.transpose() * u;
-      gf.segment<3>(3 * j) -= il * a.cross(u.cross(kb));  // (∂u/∂e_j)ᵀ κb = −a×(u×κb)/ℓ
-      gf(6 + j) = kb.dot(a.cross(u));                    // κb·∂u/∂θ_j
-      gf(7 - j) = 0.0;
-      g8 += c * r * gf;
-      if (!hess) continue;
-      // (rows 6–7 × columns 0–5 and rows 3–5 × columns 0–2 of H8 are never read: the
-      // map to H11 below mirrors the upper blocks)
-      H8.topRows<6>() += (c * gf.head<6>()) * gf.transpose();
-      H8.bottomRightCorner<2, 2>() += (c * gf.tail<2>()) * gf.tail<2>().transpose();
-      wj += (c * r) * u;
-    }
+    // Directors u_0 = m2, u_1 = −m1 and f_c = κb·u_c. Since (m1, m2, t) is right-handed,
+    // κb·∂u_c/∂θ_j = κb·(a×u_c) = (f_1, −f_0)_c. The transport term (∂u/∂e_j)ᵀκb =
+    // −a×(u×κb)/ℓ = (κb (a·u) − u (a·κb))/ℓ vanishes at the anchor (u ⊥ a, κb ⊥ t0, t1),
+    // so ∇_e f_c = ((∂κb/∂e0)ᵀu_c, (∂κb/∂e1)ᵀu_c).
+    const Vec3 u0 = (*g.m2)[ej], u1 = -(*g.m1)[ej];
+    const double f0 = kb.dot(u0), f1 = kb.dot(u1);
+    const double r0 = f0 - kr * m.kappa_bar[ii](0), r1 = f1 - kr * m.kappa_bar[ii](1);
+    Eb += 0.5 * c * (r0 * r0 + r1 * r1);
+    const Vec3 ga0 = iD * (2.0 * e1.cross(u0) - f0 * e1), gb0 = iD * (2.0 * u0.cross(e0) - f0 * e0);
+    const Vec3 ga1 = iD * (2.0 * e1.cross(u1) - f1 * e1), gb1 = iD * (2.0 * u1.cross(e0) - f1 * e0);
+    const double gth0 = f1, gth1 = -f0;
+    const double cr0 = c * r0, cr1 = c * r1;
+    g0 += cr0 * ga0 + cr1 * ga1;
+    g1 += cr0 * gb0 + cr1 * gb1;
+    gt[j] += cr0 * gth0 + cr1 * gth1;
     if (!hess) continue;
-    // Every remaining term is linear in u, so both components of edge j are done at
-    // once with u → w_j = Σ_comp c r u (the weights c r folded in).
-    const Vec3& u = wj;
-    wsum += u;
-    // Σ c r ∂u/∂e_j = −[u]×[a]×/ℓ = ((u·a) I − a uᵀ)/ℓ
-    Mat3 Gu = (-il) * (a * u.transpose());
-    Gu.diagonal().array() += il * u.dot(a);
-    const Vec3 au = a.cross(u);         // Σ c r ∂u/∂θ_j
-    // cross terms J_κᵀ J_u + J_uᵀ J_κ
-    Eigen::Matrix<double, 6, 3> JkG;
-    JkG.topRows<3>() = dk0.transpose() * Gu;
-    JkG.bottomRows<3>() = dk1.transpose() * Gu;
-    Eigen::Matrix<double, 6, 1> Jkau;
-    Jkau.head<3>() = dk0.transpose() * au;
-    Jkau.tail<3>() = dk1.transpose() * au;
-    H8.block<6, 3>(0, 3 * j) += JkG;
-    if (j == 0)
-      H8.block<3, 6>(0, 0) += JkG.transpose();
-    else
-      H8.block<3, 3>(3, 3) += JkG.bottomRows<3>().transpose();
-    H8.block<6, 1>(0, 6 + j) += Jkau;
-    // κb·∂²u
-    const Vec3 gg = a.cross(u.cross(kb));
-    // [a]×ᵀ (sym(κb uᵀ) − (κb·u) I) [a]× = ½(p qᵀ + q pᵀ) − (κb·u)(|a|² I − a aᵀ),
-    // p = κb × a, q = u × a (since [a]×ᵀ v = v × a).
-    const Vec3 pk = kb.cross(a), qu = u.cross(a);
-    const double fu = kb.dot(u);
-    Mat3 Hjj = a * gg.transpose() + gg * a.transpose() + 0.5 * (pk * qu.transpose() + qu * pk.transpose()) +
-               fu * (a * a.transpose());
-    Hjj.diagonal().array() -= fu * a.squaredNorm();
-    H8.block<3, 3>(3 * j, 3 * j) += Hjj * (il * il);
-    H8(6 + j, 6 + j) += -kb.dot(u);
-    const Vec3 mix = (-il) * a.cross(au.cross(kb));
-    H8.block<3, 1>(3 * j, 6 + j) += mix;
+    // Gauss–Newton part Σ_c c ∇f_c ∇f_cᵀ.
+    const Vec3 cga0 = c * ga0, cga1 = c * ga1, cgb0 = c * gb0, cgb1 = c * gb1;
+    outer_add(Hb.E00, cga0, ga0);
+    outer_add(Hb.E00, cga1, ga1);
+    outer_add(Hb.E01, cga0, gb0);
+    outer_add(Hb.E01, cga1, gb1);
+    outer_add(Hb.E11, cgb0, gb0);
+    outer_add(Hb.E11, cgb1, gb1);
+    Hb.P[0][j] += gth0 * cga0 + gth1 * cga1;
+    Hb.P[1][j] += gth0 * cgb0 + gth1 * cgb1;
+    (j == 0 ? Hb.T00 : Hb.T11) += c * (gth0 * gth0 + gth1 * gth1);
+    // Every remaining term is linear in u, so both components are done at once with
+    // u → w_j = Σ_c c r_c u_c (the weights c r folded in); w_j ⊥ a.
+    const Vec3 w = cr0 * u0 + cr1 * u1;
+    wsum += w;
+    // Cross terms J_κᵀ J_u + J_uᵀ J_κ: with Σ c r ∂u/∂e_j = ((w·a) I − a wᵀ)/ℓ and w·a = 0,
+    // X_k = (∂κb/∂e_k)ᵀ(−a wᵀ/ℓ) = x_k wᵀ, x_0 = −2 e1×a/(Dℓ), x_1 = −2 a×e0/(Dℓ) (κb·a = 0).
+    const double sx = -2.0 * iD * il;
+    const Vec3 x0 = sx * e1.cross(a), x1 = sx * a.cross(e0);
+    if (j == 0) {
+      outer_add(Hb.E00, x0, w);
+      outer_add(Hb.E00, w, x0);
+      outer_add(Hb.E01, w, x1);
+    } else {
+      outer_add(Hb.E01, x0, w);
+      outer_add(Hb.E11, x1, w);
+      outer_add(Hb.E11, w, x1);
+    }
+    const Vec3 au = a.cross(w);  // Σ c r ∂u/∂θ_j
+    Hb.P[0][j] += dk0t_mul(e1, kb, iD, au);
+    Hb.P[1][j] += dk1t_mul(e0, kb, iD, au);
+    // κb·∂²u/∂e_j² = (a gᵀ + g aᵀ + ½(p qᵀ + q pᵀ) − (κb·w)(I − a aᵀ))/ℓ² with
+    // g = a×(w×κb) = 0 (as above), p = κb × a, q = w × a ([a]×ᵀ(sym(κb wᵀ) − (κb·w) I)[a]×).
+    // κb·∂²u/∂e_j∂θ_j = −a×((a×w)×κb)/ℓ vanishes likewise; κb·∂²u/∂θ_j² = −κb·w.
+    const Vec3 pk = kb.cross(a), qu = w.cross(a);
+    const double fu = kb.dot(w);
+    const double il2 = il * il;
+    Mat3& Ejj = j == 0 ? Hb.E00 : Hb.E11;
+    const Vec3 pk2 = (0.5 * il2) * pk, fa = (il2 * fu) * a;
+    outer_add(Ejj, pk2, qu);
+    outer_add(Ejj, qu, pk2);
+    outer_add(Ejj, fa, a);
+    Ejj.diagonal().array() -= il2 * fu;
+    (j == 0 ? Hb.T00 : Hb.T11) -= fu;
   }
-  if (hess) H8.topLeftCorner<6, 6>() += kappa_hessian(e0, e1, D, wsum);
+  if (hess) {
+    // w·∂²κb over (e0, e1): HN/D − (gN gDᵀ + gD gNᵀ)/D² − (N/D²) HD + (2N/D³) gD gDᵀ with
+    // gN = 2 (e1×w, w×e0), gD = (e1, e0), HN = 2 [[0, −[w]×], [[w]×, 0]], HD = [[0, I], [I, 0]].
+    const Vec3& w = wsum;
+    const Vec3 gN0 = 2.0 * e1.cross(w), gN1 = 2.0 * w.cross(e0);
+    const double N = 2.0 * w.dot(e0.cross(e1));
+    const double iD2 = iD * iD, al = 2.0 * N * iD2 * iD;
+    const Vec3 r0 = al * e1 - iD2 * gN0, r1 = al * e0 - iD2 * gN1;
+    const Vec3 ie1 = iD2 * e1, ie0 = iD2 * e0;
+    outer_add(Hb.E00, r0, e1);
+    outer_sub(Hb.E00, ie1, gN0);
+    outer_add(Hb.E01, r0, e0);
+    outer_sub(Hb.E01, ie1, gN1);
+    const Vec3 sw = (2.0 * iD) * w;  // −(2/D)[w]×
+    Hb.E01(0, 1) += sw.z();
+    Hb.E01(0, 2) -= sw.y();
+    Hb.E01(1, 0) -= sw.z();
+    Hb.E01(1, 2) += sw.x();
+    Hb.E01(2, 0) += sw.y();
+    Hb.E01(2, 1) -= sw.x();
+    Hb.E01.diagonal().array() -= N * iD2;
+    outer_add(Hb.E11, r1, e0);
+    outer_sub(Hb.E11, ie0, gN1);
+  }
 
   // Twist.
   double Et = 0.0;
@@ -412,74 +455,82 @@ Eigen::Matrix<double, 6, 6> kappa_hessian(const Vec3& e0, const Vec3& e1, double
     const double mt = s.theta[ii] - s.theta[ii - 1] + s.ref_twist[ii];
     const double c = 2.0 * GJ / lbar;
     Et = GJ * mt * mt / lbar;
-    Vec8 gm;
-    gm.segment<3>(0) = (0.5 * il0) * kbg;
-    gm.segment<3>(3) = (0.5 * il1) * kbg;
-    gm(6) = -1.0;
-    gm(7) = 1.0;
-    g8 += c * mt * gm;
+    // ∇m = (κb_g/(2ℓ0), κb_g/(2ℓ1), −1, 1)
+    const double cm = c * mt;
+    g0 += (cm * 0.5 * il0) * kbg;
+    g1 += (cm * 0.5 * il1) * kbg;
+    gt[0] -= cm;
+    gt[1] += cm;
     if (hess) {
-      // dkg0 = (−2 [t1]× P0 − kbg t1ᵀ P0)/(χ ℓ0), P0 = I − t0 t0ᵀ, written as rank-one
+      // Gauss–Newton part c ∇m ∇mᵀ.
+      const Vec3 h0 = (0.5 * il0) * kbg, h1 = (0.5 * il1) * kbg;
+      const Vec3 ch0 = c * h0, ch1 = c * h1;
+      outer_add(Hb.E00, ch0, h0);
+      outer_add(Hb.E01, ch0, h1);
+      outer_add(Hb.E11, ch1, h1);
+      Hb.P[0][0] -= ch0;
+      Hb.P[0][1] += ch0;
+      Hb.P[1][0] -= ch1;
+      Hb.P[1][1] += ch1;
+      Hb.T00 += c;
+      Hb.T01 -= c;
+      Hb.T11 += c;
+      // c m sym(∂²m): dkg0 = (−2 [t1]× P0 − kbg t1ᵀ P0)/(χ ℓ0), P0 = I − t0 t0ᵀ, as rank-one
       // updates: [t1]× P0 = [t1]× − (t1 × t0) t0ᵀ and t1ᵀ P0 = (t1 − (t0·t1) t0)ᵀ
-      // (likewise dkg1 with 0 ↔ 1 and the opposite sign of the cross product term).
+      // (likewise dkg1 with 0 ↔ 1 and the opposite sign of the cross product term);
+      // J = ∂(∇_e m)/∂e = [[dkg0/(2ℓ0) − κb_g t0ᵀ/(2ℓ0²), dkg1/(2ℓ0)],
+      //                    [dkg0/(2ℓ1), dkg1/(2ℓ1) − κb_g t1ᵀ/(2ℓ1²)]], added as ½ c m (J + Jᵀ).
       const double c01 = t0.dot(t1);
       const Vec3 t1xt0 = t1.cross(t0);
       const double s0 = ichi * il0, s1 = ichi * il1;
       Mat3 dkg0 = (-2.0 * s0) * skew(t1);
-      dkg0.noalias() += ((2.0 * s0) * t1xt0) * t0.transpose();
-      dkg0.noalias() -= (s0 * kbg) * (t1 - c01 * t0).transpose();
+      outer_add(dkg0, ((2.0 * s0) * t1xt0), t0);
+      outer_sub(dkg0, (s0 * kbg), (t1 - c01 * t0));
       Mat3 dkg1 = (2.0 * s1) * skew(t0);
-      dkg1.noalias() += ((2.0 * s1) * t1xt0) * t1.transpose();
-      dkg1.noalias() -= (s1 * kbg) * (t0 - c01 * t1).transpose();
-      Eigen::Matrix<double, 6, 6> J;
-      J.block<3, 3>(0, 0) = (0.5 * il0) * dkg0 - (0.5 * il0 * il0) * (kbg * t0.transpose());
-      J.block<3, 3>(0, 3) = (0.5 * il0) * dkg1;
-      J.block<3, 3>(3, 0) = (0.5 * il1) * dkg0;
-      J.block<3, 3>(3, 3) = (0.5 * il1) * dkg1 - (0.5 * il1 * il1) * (kbg * t1.transpose());
-      H8.topRows<6>() += (c * gm.head<6>()) * gm.transpose();
-      H8.bottomRightCorner<2, 2>() += (c * gm.tail<2>()) * gm.tail<2>().transpose();
-      H8.topLeftCorner<6, 6>() += (c * mt * 0.5) * (J + J.transpose());
+      outer_add(dkg1, ((2.0 * s1) * t1xt0), t1);
+      outer_sub(dkg1, (s1 * kbg), (t0 - c01 * t1));
+      const double sh = cm * 0.5;
+      Mat3 J00 = (0.5 * il0) * dkg0;
+      outer_sub(J00, ((0.5 * il0 * il0) * kbg), t0);
+      Mat3 J11 = (0.5 * il1) * dkg1;
+      outer_sub(J11, ((0.5 * il1 * il1) * kbg), t1);
+      Hb.E00 += sh * (J00 + J00.transpose());
+      Hb.E11 += sh * (J11 + J11.transpose());
+      Hb.E01 += (sh * 0.5) * (il0 * dkg1 + il1 * dkg0.transpose());
     }
   }
 
   // Map (e0, e1, θ0, θ1) → (x_{i−1}, θ_{i−1}, x_i, θ_i, x_{i+1}).
-  G11.segment<3>(0) = -g8.segment<3>(0);
-  G11(3) = g8(6);
-  G11.segment<3>(4) = g8.segment<3>(0) - g8.segment<3>(3);
-  G11(7) = g8(7);
-  G11.segment<3>(8) = g8.segment<3>(3);
+  G11.segment<3>(0) = -g0;
+  G11(3) = gt[0];
+  G11.segment<3>(4) = g0 - g1;
+  G11(7) = gt[1];
+  G11.segment<3>(8) = g1;
   if (hess) {
-    // H11 = Tᵀ H8 T with e0 = x_i − x_{i−1}, e1 = x_{i+1} − x_i (T: ±identity blocks).
-    const Mat3 A = H8.block<3, 3>(0, 0), B = H8.block<3, 3>(0, 3), C = H8.block<3, 3>(3, 3);
-    const Vec3 p0 = H8.block<3, 1>(0, 6), p1 = H8.block<3, 1>(0, 7);
-    const Vec3 q0 = H8.block<3, 1>(3, 6), q1 = H8.block<3, 1>(3, 7);
+    // H11 = Tᵀ H8 T with e0 = x_i − x_{i−1}, e1 = x_{i+1} − x_i (T: ±identity blocks),
+    // upper triangle only.
+    const Mat3& A = Hb.E00;
+    const Mat3& B = Hb.E01;
+    const Mat3& C = Hb.E11;
+    const Vec3& p0 = Hb.P[0][0];
+    const Vec3& p1 = Hb.P[0][1];
+    const Vec3& q0 = Hb.P[1][0];
+    const Vec3& q1 = Hb.P[1][1];
     H11.block<3, 3>(0, 0) = A;
-    H11.block<3, 3>(0, 4) = -A + B;
+    H11.block<3, 1>(0, 3) = -p0;
+    H11.block<3, 3>(0, 4) = B - A;
+    H11.block<3, 1>(0, 7) = -p1;
     H11.block<3, 3>(0, 8) = -B;
+    H11(3, 3) = Hb.T00;
+    H11.block<1, 3>(3, 4) = (p0 - q0).transpose();
+    H11(3, 7) = Hb.T01;
+    H11.block<1, 3>(3, 8) = q0.transpose();
     H11.block<3, 3>(4, 4) = A - B - B.transpose() + C;
+    H11.block<3, 1>(4, 7) = p1 - q1;
     H11.block<3, 3>(4, 8) = B - C;
+    H11(7, 7) = Hb.T11;
+    H11.block<1, 3>(7, 8) = q1.transpose();
     H11.block<3, 3>(8, 8) = C;
-    H11.block<3, 3>(4, 0) = H11.block<3, 3>(0, 4).transpose();
-    H11.block<3, 3>(8, 0) = H11.block<3, 3>(0, 8).transpose();
-    H11.block<3, 3>(8, 4) = H11.block<3, 3>(4, 8).transpose();
-    const Vec3 x0t0 = -p0, x1t0 = p0 - q0, x2t0 = q0;
-    const Vec3 x0t1 = -p1, x1t1 = p1 - q1, x2t1 = q1;
-    H11.block<3, 1>(0, 3) = x0t0;
-    H11.block<3, 1>(4, 3) = x1t0;
-    H11.block<3, 1>(8, 3) = x2t0;
-    H11.block<3, 1>(0, 7) = x0t1;
-    H11.block<3, 1>(4, 7) = x1t1;
-    H11.block<3, 1>(8, 7) = x2t1;
-    H11.block<1, 3>(3, 0) = x0t0.transpose();
-    H11.block<1, 3>(3, 4) = x1t0.transpose();
-    H11.block<1, 3>(3, 8) = x2t0.transpose();
-    H11.block<1, 3>(7, 0) = x0t1.transpose();
-    H11.block<1, 3>(7, 4) = x1t1.transpose();
-    H11.block<1, 3>(7, 8) = x2t1.transpose();
-    H11(3, 3) = H8(6, 6);
-    H11(3, 7) = H8(6, 7);
-    H11(7, 3) = H8(7, 6);
-    H11(7, 7) = H8(7, 7);
   }
   if (e_bend) *e_bend = Eb;
   if (e_twist) *e_twist = Et;
@@ -487,8 +538,9 @@ Eigen::Matrix<double, 6, 6> kappa_hessian(const Vec3& e0, const Vec3& e1, double
 }
 
 // Runs every element whose dof block reaches dof `first_dof` or beyond (all of them for
-// first_dof = 0); sink(base, size, G, H) receives local blocks. Stretch element k covers
-// dofs 4k … 4k+6, bending/twist element i covers 4(i−1) … 4i+6.
+// first_dof = 0); sink(base, size, G, H) receives local blocks (of H only the upper
+// triangle is read). Stretch element k covers dofs 4k … 4k+6, bending/twist element i
+// covers 4(i−1) … 4i+6.
 template <class Sink>
 RodEnergy for_each_element(const RodModel& m, const RodState& s, const EdgeGeom& g, bool hess, Sink&& sink,
                            int first_dof = 0) {
@@ -546,7 +598,11 @@ Eigen::MatrixXd rod_hessian_dense(const RodModel& m, const RodState& s) {
   compute_edges(s, le.e, le.t, le.m1, le.m2, le.len);
   Eigen::MatrixXd Hd = Eigen::MatrixXd::Zero(m.n_dofs(), m.n_dofs());
   for_each_element(m, s, le.geom(), true, [&](int base, int size, const Vec11&, const Mat11& H) {
-    Hd.block(base, base, size, size) += H.topLeftCorner(size, size);
+    for (int c = 0; c < size; ++c)  // the elements write the upper triangle
+      for (int r = 0; r <= c; ++r) {
+        Hd(base + r, base + c) += H(r, c);
+        if (r != c) Hd(base + c, base + r) += H(r, c);
+      }
   });
   return Hd;
 }
@@ -753,7 +809,6 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
   const size_t c_touch = static_cast<size_t>(std::max(0, kfree - kBand));  // first column an element writes
   const int* Ap = static_cast<const int*>(w.A->p);
 
-  // (x, θ, d1) => edge geometry and material frames
   compute_edges(s, w.e, w.t, w.m1, w.m2, w.len, static_cast<size_t>(std::max(0, k_elem - 1)));
   double strain0 = 0.0;
   for (size_t k = 0; k < Ne; ++k) strain0 = std::max(strain0, std::abs(w.len[k] / m.rest_length[k] - 1.0));
@@ -762,7 +817,6 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
     for (int c = 0; c < 3; ++c) w.qdot[4 * k + static_cast<size_t>(c)] = s.v[k](c);
   for (size_t k = 0; k < Ne; ++k) w.qdot[4 * k + 3] = s.omega[k];
 
-  // (x, θ, frames) => grad, H (band), Hv over the free part
   std::fill(w.grad.begin() + static_cast<std::ptrdiff_t>(c_touch), w.grad.end(), 0.0);
   std::fill(w.H.begin() + Ap[c_touch], w.H.end(), 0.0);
   const EdgeGeom g{&w.e, &w.t, &w.m1, &w.m2, &w.len};
@@ -938,7 +992,6 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
   // A single linearised step that rotates an edge by δφ lengthens it by ≈ δφ²/2 (e.g.
   // when a pre-shaped tip leaves the sheath). Such a step is redone with substeps.
   if (check_strain && strain1 - strain0 > kMaxStrainJump) return false;
-  // (x) => reference frames, reference twist
   rod_update_frames(m, s);
   for (size_t k = 0; k < N; ++k)
     if (!s.x[k].allFinite() || !s.v[k].allFinite()) return false;
