@@ -63,7 +63,6 @@ struct RodWorkspace {
   int n = 0;
   std::vector<int> col_first_row;  // first stored row of column c (profile of the element blocks)
   std::vector<int> col_offset;     // Ap[c] − col_first_row[c]: entry (r, c) of the band is at col_offset[c] + r
-  std::vector<double> H;           // elastic Hessian in the band layout of A
   std::vector<double> Hv, grad, qdot, mdiag;
   std::vector<double> dv_fixed;    // known Δv of the prescribed (sheath) dofs
   std::vector<Vec3> e, t, m1, m2;  // per edge
@@ -243,7 +242,7 @@ struct EdgeGeom {
     len[k] = e[k].norm();
   }
   for (size_t k = first_frame; k < Ne; ++k) {
-    t[k] = e[k] / len[k];
+    t[k] = (1.0 / len[k]) * e[k];  // as update_frames computes the tangents
     // frames belong to s.tangent (== t after rod_update_frames)
     const Vec3 d2 = s.tangent[k].cross(s.d1[k]);
     const double c = std::cos(s.theta[k]), sn = std::sin(s.theta[k]);
@@ -607,17 +606,25 @@ Eigen::MatrixXd rod_hessian_dense(const RodModel& m, const RodState& s) {
   return Hd;
 }
 
-[[gnu::flatten]] void rod_update_frames(const RodModel& m, RodState& s) {
+namespace {
+// rod_update_frames; returns the largest edge strain | |e|/|ē| − 1 | (for the step's
+// strain check), or −1 if an edge has zero length (its frame is then left as it was).
+[[gnu::flatten]] double update_frames(const RodModel& m, RodState& s) {
   const size_t Ne = static_cast<size_t>(m.n_edges());
+  double strain = 0.0;
   for (size_t k = 0; k < Ne; ++k) {
     const Vec3 e = s.x[k + 1] - s.x[k];
     const double l = e.norm();
-    if (!(l > 0.0)) continue;
-    const Vec3 t = e / l;
+    if (!(l > 0.0)) {
+      strain = -1.0;
+      continue;
+    }
+    if (strain >= 0.0) strain = std::max(strain, std::abs(l / m.rest_length[k] - 1.0));
+    const Vec3 t = (1.0 / l) * e;
     Vec3 d = parallel_transport(s.tangent[k], t, s.d1[k]);  // time-parallel transport
     d -= d.dot(t) * t;
     const double dn = d.norm();
-    if (dn > 0.0) s.d1[k] = d / dn;
+    if (dn > 0.0) s.d1[k] = (1.0 / dn) * d;
     s.tangent[k] = t;
   }
   // Reference twist: angle about t_i from the space-parallel transport of d1_{i−1} to d1_i,
@@ -629,7 +636,11 @@ Eigen::MatrixXd rod_hessian_dense(const RodModel& m, const RodState& s) {
     const double dang = ang - old;  // remainder(x, 2π) = x exactly for |x| < π
     s.ref_twist[i] = old + (std::abs(dang) < 0.5 * kTwoPi ? dang : std::remainder(dang, kTwoPi));
   }
+  return strain;
 }
+}  // namespace
+
+void rod_update_frames(const RodModel& m, RodState& s) { update_frames(m, s); }
 
 // ---------------------------------------------------------------------------------
 // State construction and the step.
@@ -709,7 +720,6 @@ RodState make_rod_state(const RodModel& m, const RodInput& input) {
   // before each call, which makes the check pass (no allocation; test_rod_driving
   // NoAllocationInSteadyStateSteps) and solves one column instead of four.
   w->B = cholmod_zeros(static_cast<size_t>(n), 1, CHOLMOD_REAL, &w->cc);
-  w->H.assign(nnz, 0.0);
   for (auto* vec : {&w->Hv, &w->grad, &w->qdot, &w->mdiag, &w->dv_fixed})
     vec->assign(static_cast<size_t>(n), 0.0);
   w->e.resize(Ne);
@@ -770,12 +780,12 @@ void restore(RodState& s) {
 }
 
 // Adds a local gradient G and Hessian H over dofs base … base+S−1 into the global
-// gradient and the upper band of H (through the precomputed column offsets).
+// gradient and the upper band `band` (A's value array, through the precomputed column
+// offsets).
 template <int S>
-inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat11& H) {
+inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11& G, const Mat11& H) {
   double* grad = w.grad.data() + base;
   for (int a = 0; a < S; ++a) grad[a] += G(a);
-  double* band = w.H.data();
   const int* off = w.col_offset.data() + base;
   for (int b = 0; b < S; ++b) {
     double* col = band + off[b] + base;  // entry (base + a, base + b) at col[a]
@@ -793,7 +803,6 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
   const size_t N = static_cast<size_t>(m.n_nodes), Ne = N - 1;
   const size_t n = static_cast<size_t>(w.n);
   double* Ax = static_cast<double*>(w.A->x);
-  const size_t nnz = w.H.size();
 
   // Sheath: nodes 0 … held−1 are prescribed, and so are the edge angles θ_0 … θ_{held−2}:
   // exactly the dof prefix 0 … kfree−1 (dof(x_{held−1}) ends at 4(held−1)+2). Those rows
@@ -818,42 +827,45 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
   for (size_t k = 0; k < Ne; ++k) w.qdot[4 * k + 3] = s.omega[k];
 
   std::fill(w.grad.begin() + static_cast<std::ptrdiff_t>(c_touch), w.grad.end(), 0.0);
-  std::fill(w.H.begin() + Ap[c_touch], w.H.end(), 0.0);
+  // The elastic Hessian H is assembled in place in A's value array (its pattern), then
+  // scaled into A by the pass that forms H·qdot.
+  std::fill(Ax + Ap[c_touch], Ax + Ap[n], 0.0);
   const EdgeGeom g{&w.e, &w.t, &w.m1, &w.m2, &w.len};
   for_each_element(
       m, s, g, true,
       [&](int base, int size, const Vec11& G, const Mat11& H) {
         if (size == 7)
-          scatter_element<7>(w, base, G, H);
+          scatter_element<7>(w, Ax, base, G, H);
         else
-          scatter_element<11>(w, base, G, H);
+          scatter_element<11>(w, Ax, base, G, H);
       },
       kfree);
 
   // Hv = H·qdot from the symmetric band (upper triangle stored); rows ≥ kfree only need
-  // columns ≥ kfree.
+  // columns ≥ kfree. The same pass scales those columns of H into A's elastic part:
+  // A = (1 + hα) M + (hβ + h²) H + h D_friction + h D_drag + h² K_contact (free columns;
+  // CHOLMOD's incremental factorisation reads only columns kfree … n−1 of A).
+  const double cH = h * m.beta + h * h;
   std::fill(w.Hv.begin() + static_cast<std::ptrdiff_t>(c_touch), w.Hv.end(), 0.0);
   {
-    const double* band = w.H.data();
     const double* q = w.qdot.data();
     double* Hv = w.Hv.data();
     for (size_t c = kf; c < n; ++c) {
       const size_t r0 = static_cast<size_t>(w.col_first_row[c]);
-      const double* col = band + w.col_offset[c];  // entry (r, c) at col[r]
+      double* col = Ax + w.col_offset[c];  // entry (r, c) at col[r]
       const double qc = q[c];
       double acc = 0.0;
       for (size_t r = r0; r < c; ++r) {
-        Hv[r] += col[r] * qc;
-        acc += col[r] * q[r];
+        const double hrc = col[r];
+        Hv[r] += hrc * qc;
+        acc += hrc * q[r];
+        col[r] = cH * hrc;
       }
       Hv[c] += acc + col[c] * qc;
+      col[c] *= cH;
     }
   }
 
-  // A = (1 + hα) M + (hβ + h²) H + h D_friction + h D_drag + h² K_contact (free columns;
-  // CHOLMOD's incremental factorisation reads only columns kfree … n−1 of A).
-  const double cH = h * m.beta + h * h;
-  for (size_t p = static_cast<size_t>(Ap[kf]); p < nnz; ++p) Ax[p] = cH * w.H[p];
   double* b = static_cast<double*>(w.B->x);
   for (size_t r = kf; r < n; ++r) {
     const double mr = w.mdiag[r];
@@ -983,16 +995,13 @@ inline void scatter_element(RodWorkspace& w, int base, const Vec11& G, const Mat
     s.x[kk] = m.entry_point + (m.arclength[kk] - (m.length() - d)) * m.entry_direction;
     if (k + 1 < held) s.theta[kk] = in.rotation_rad;
   }
-  double strain1 = 0.0;
-  for (size_t k = 0; k < Ne; ++k) {
-    const double l = (s.x[k + 1] - s.x[k]).norm();
-    if (!(l > 0.0)) return false;
-    strain1 = std::max(strain1, std::abs(l / m.rest_length[k] - 1.0));
-  }
+  // (x) => reference frames, reference twist; the largest edge strain. (On a rejected
+  // substep the caller restores the whole state, frames included.)
+  const double strain1 = update_frames(m, s);
+  if (strain1 < 0.0) return false;
   // A single linearised step that rotates an edge by δφ lengthens it by ≈ δφ²/2 (e.g.
   // when a pre-shaped tip leaves the sheath). Such a step is redone with substeps.
   if (check_strain && strain1 - strain0 > kMaxStrainJump) return false;
-  rod_update_frames(m, s);
   for (size_t k = 0; k < N; ++k)
     if (!s.x[k].allFinite() || !s.v[k].allFinite()) return false;
   for (size_t k = 0; k < Ne; ++k)
