@@ -32,12 +32,6 @@ using Mat8 = Eigen::Matrix<double, 8, 8>;
 using Vec11 = Eigen::Matrix<double, 11, 1>;
 using Mat11 = Eigen::Matrix<double, 11, 11>;
 
-Mat3 skew(const Vec3& a) {
-  Mat3 m;
-  m << 0.0, -a.z(), a.y(), a.z(), 0.0, -a.x(), -a.y(), a.x(), 0.0;
-  return m;
-}
-
 // Parallel transport of v by the rotation taking unit a to unit b about a × b
 // (Bergou et al. 2008 §4.2). Identity for a = b; left unchanged for a = −b (undefined).
 Vec3 parallel_transport(const Vec3& a, const Vec3& b, const Vec3& v) {
@@ -45,6 +39,48 @@ Vec3 parallel_transport(const Vec3& a, const Vec3& b, const Vec3& v) {
   const double c = a.dot(b);
   if (1.0 + c < 1e-14) return v;
   return c * v + w.cross(v) + (w.dot(v) / (1.0 + c)) * w;
+}
+
+// M ± a bᵀ, written out (g++ 12 -O2 leaves Eigen's 3 × 3 outer-product loops rolled;
+// measured: the bending element spent most of its time in that loop overhead).
+inline void outer_add(Mat3& M, const Vec3& a, const Vec3& b) {
+  M(0, 0) += a(0) * b(0); M(0, 1) += a(0) * b(1); M(0, 2) += a(0) * b(2);
+  M(1, 0) += a(1) * b(0); M(1, 1) += a(1) * b(1); M(1, 2) += a(1) * b(2);
+  M(2, 0) += a(2) * b(0); M(2, 1) += a(2) * b(1); M(2, 2) += a(2) * b(2);
+}
+inline void outer_sub(Mat3& M, const Vec3& a, const Vec3& b) {
+  M(0, 0) -= a(0) * b(0); M(0, 1) -= a(0) * b(1); M(0, 2) -= a(0) * b(2);
+  M(1, 0) -= a(1) * b(0); M(1, 1) -= a(1) * b(1); M(1, 2) -= a(1) * b(2);
+  M(2, 0) -= a(2) * b(0); M(2, 1) -= a(2) * b(1); M(2, 2) -= a(2) * b(2);
+}
+
+// Symmetric M += s a aᵀ and M += a bᵀ + b aᵀ (6 distinct entries each).
+inline void sym1_add(Mat3& M, double sc, const Vec3& a) {
+  const Vec3 b = sc * a;
+  const double m00 = b(0) * a(0), m01 = b(0) * a(1), m02 = b(0) * a(2);
+  const double m11 = b(1) * a(1), m12 = b(1) * a(2), m22 = b(2) * a(2);
+  M(0, 0) += m00;
+  M(1, 1) += m11;
+  M(2, 2) += m22;
+  M(0, 1) += m01;
+  M(1, 0) += m01;
+  M(0, 2) += m02;
+  M(2, 0) += m02;
+  M(1, 2) += m12;
+  M(2, 1) += m12;
+}
+inline void sym2_add(Mat3& M, const Vec3& a, const Vec3& b) {
+  const double m00 = 2.0 * a(0) * b(0), m11 = 2.0 * a(1) * b(1), m22 = 2.0 * a(2) * b(2);
+  const double m01 = a(0) * b(1) + b(0) * a(1), m02 = a(0) * b(2) + b(0) * a(2), m12 = a(1) * b(2) + b(1) * a(2);
+  M(0, 0) += m00;
+  M(1, 1) += m11;
+  M(2, 2) += m22;
+  M(0, 1) += m01;
+  M(1, 0) += m01;
+  M(0, 2) += m02;
+  M(2, 0) += m02;
+  M(1, 2) += m12;
+  M(2, 1) += m12;
 }
 
 }  // namespace
@@ -253,23 +289,27 @@ struct EdgeGeom {
 
 // Stretch of edge k (VERIFICATION A): E = ½ EA (|e|/|ē| − 1)² |ē|.
 // ∂E/∂e = EA ε t; ∂²E/∂e² = (EA/|ē|) t tᵀ + (EA ε/|e|)(I − t tᵀ), ε = |e|/|ē| − 1.
-[[gnu::flatten]] double stretch_element(const RodModel& m, const EdgeGeom& g, int k, bool hess, Vec11& G, Mat11& H) {
+// Added into the local block of a bending element at offset `off` (0: edge i−1 of the
+// element at node i, whose dofs x_{i−1}, θ_{i−1}, x_i are local 0–6; 4: edge i, local 4–10),
+// upper triangle only.
+[[gnu::flatten]] double add_stretch_element(const RodModel& m, const EdgeGeom& g, int k, bool hess, Vec11& G,
+                                            Mat11& H, int off) {
   const size_t kk = static_cast<size_t>(k);
   const double lb = m.rest_length[kk], l = (*g.len)[kk], EA = m.EA[kk];
   const Vec3& t = (*g.t)[kk];
   const double eps = l / lb - 1.0;
   const Vec3 ge = EA * eps * t;
-  G.head<7>().setZero();  // the sink reads the first 7 entries (dofs x_k, θ_k, x_{k+1})
-  G.segment<3>(0) = -ge;
-  G.segment<3>(4) = ge;
+  G.segment<3>(off) -= ge;
+  G.segment<3>(off + 4) += ge;
   if (hess) {
-    H.topLeftCorner<7, 7>().setZero();
-    const Mat3 tt = t * t.transpose();
-    const Mat3 He = (EA / lb) * tt + (EA * eps / l) * (Mat3::Identity() - tt);
-    H.block<3, 3>(0, 0) = He;
-    H.block<3, 3>(4, 4) = He;
-    H.block<3, 3>(0, 4) = -He;
-    H.block<3, 3>(4, 0) = -He;
+    // He = (EA/|ē|) t tᵀ + (EA ε/|e|)(I − t tᵀ) = a t tᵀ + b I
+    const double b = EA * eps / l, a = EA / lb - b;
+    Mat3 He = Mat3::Zero();
+    sym1_add(He, a, t);
+    He.diagonal().array() += b;
+    H.block<3, 3>(off, off) += He;
+    H.block<3, 3>(off + 4, off + 4) += He;
+    H.block<3, 3>(off, off + 4) -= He;
   }
   return 0.5 * EA * eps * eps * lb;
 }
@@ -303,19 +343,6 @@ struct BendHess {
   Vec3 P[2][2];           // P[j][k] = ∂²E/∂e_j∂θ_k
   double T00, T01, T11;   // ∂²E/∂θ_j∂θ_k
 };
-
-// M ± a bᵀ, written out (g++ 12 -O2 leaves Eigen's 3 × 3 outer-product loops rolled;
-// measured: the bending element spent most of its time in that loop overhead).
-inline void outer_add(Mat3& M, const Vec3& a, const Vec3& b) {
-  M(0, 0) += a(0) * b(0); M(0, 1) += a(0) * b(1); M(0, 2) += a(0) * b(2);
-  M(1, 0) += a(1) * b(0); M(1, 1) += a(1) * b(1); M(1, 2) += a(1) * b(2);
-  M(2, 0) += a(2) * b(0); M(2, 1) += a(2) * b(1); M(2, 2) += a(2) * b(2);
-}
-inline void outer_sub(Mat3& M, const Vec3& a, const Vec3& b) {
-  M(0, 0) -= a(0) * b(0); M(0, 1) -= a(0) * b(1); M(0, 2) -= a(0) * b(2);
-  M(1, 0) -= a(1) * b(0); M(1, 1) -= a(1) * b(1); M(1, 2) -= a(1) * b(2);
-  M(2, 0) -= a(2) * b(0); M(2, 1) -= a(2) * b(1); M(2, 2) -= a(2) * b(2);
-}
 
 // (∂κb/∂e0)ᵀ v and (∂κb/∂e1)ᵀ v.
 inline Vec3 dk0t_mul(const Vec3& e1, const Vec3& kb, double iD, const Vec3& v) {
@@ -373,12 +400,12 @@ inline Vec3 dk1t_mul(const Vec3& e0, const Vec3& kb, double iD, const Vec3& v) {
     if (!hess) continue;
     // Gauss–Newton part Σ_c c ∇f_c ∇f_cᵀ.
     const Vec3 cga0 = c * ga0, cga1 = c * ga1, cgb0 = c * gb0, cgb1 = c * gb1;
-    outer_add(Hb.E00, cga0, ga0);
-    outer_add(Hb.E00, cga1, ga1);
+    sym1_add(Hb.E00, c, ga0);
+    sym1_add(Hb.E00, c, ga1);
     outer_add(Hb.E01, cga0, gb0);
     outer_add(Hb.E01, cga1, gb1);
-    outer_add(Hb.E11, cgb0, gb0);
-    outer_add(Hb.E11, cgb1, gb1);
+    sym1_add(Hb.E11, c, gb0);
+    sym1_add(Hb.E11, c, gb1);
     Hb.P[0][j] += gth0 * cga0 + gth1 * cga1;
     Hb.P[1][j] += gth0 * cgb0 + gth1 * cgb1;
     (j == 0 ? Hb.T00 : Hb.T11) += c * (gth0 * gth0 + gth1 * gth1);
@@ -391,13 +418,11 @@ inline Vec3 dk1t_mul(const Vec3& e0, const Vec3& kb, double iD, const Vec3& v) {
     const double sx = -2.0 * iD * il;
     const Vec3 x0 = sx * e1.cross(a), x1 = sx * a.cross(e0);
     if (j == 0) {
-      outer_add(Hb.E00, x0, w);
-      outer_add(Hb.E00, w, x0);
+      sym2_add(Hb.E00, x0, w);
       outer_add(Hb.E01, w, x1);
     } else {
       outer_add(Hb.E01, x0, w);
-      outer_add(Hb.E11, x1, w);
-      outer_add(Hb.E11, w, x1);
+      sym2_add(Hb.E11, x1, w);
     }
     const Vec3 au = a.cross(w);  // Σ c r ∂u/∂θ_j
     Hb.P[0][j] += dk0t_mul(e1, kb, iD, au);
@@ -409,10 +434,8 @@ inline Vec3 dk1t_mul(const Vec3& e0, const Vec3& kb, double iD, const Vec3& v) {
     const double fu = kb.dot(w);
     const double il2 = il * il;
     Mat3& Ejj = j == 0 ? Hb.E00 : Hb.E11;
-    const Vec3 pk2 = (0.5 * il2) * pk, fa = (il2 * fu) * a;
-    outer_add(Ejj, pk2, qu);
-    outer_add(Ejj, qu, pk2);
-    outer_add(Ejj, fa, a);
+    sym2_add(Ejj, (0.5 * il2) * pk, qu);
+    sym1_add(Ejj, il2 * fu, a);
     Ejj.diagonal().array() -= il2 * fu;
     (j == 0 ? Hb.T00 : Hb.T11) -= fu;
   }
@@ -423,10 +446,10 @@ inline Vec3 dk1t_mul(const Vec3& e0, const Vec3& kb, double iD, const Vec3& v) {
     const Vec3 gN0 = 2.0 * e1.cross(w), gN1 = 2.0 * w.cross(e0);
     const double N = 2.0 * w.dot(e0.cross(e1));
     const double iD2 = iD * iD, al = 2.0 * N * iD2 * iD;
-    const Vec3 r0 = al * e1 - iD2 * gN0, r1 = al * e0 - iD2 * gN1;
-    const Vec3 ie1 = iD2 * e1, ie0 = iD2 * e0;
-    outer_add(Hb.E00, r0, e1);
-    outer_sub(Hb.E00, ie1, gN0);
+    const Vec3 r0 = al * e1 - iD2 * gN0;
+    const Vec3 ie1 = iD2 * e1;
+    sym1_add(Hb.E00, al, e1);
+    sym2_add(Hb.E00, -iD2 * gN0, e1);
     outer_add(Hb.E01, r0, e0);
     outer_sub(Hb.E01, ie1, gN1);
     const Vec3 sw = (2.0 * iD) * w;  // −(2/D)[w]×
@@ -437,8 +460,8 @@ inline Vec3 dk1t_mul(const Vec3& e0, const Vec3& kb, double iD, const Vec3& v) {
     Hb.E01(2, 0) += sw.y();
     Hb.E01(2, 1) -= sw.x();
     Hb.E01.diagonal().array() -= N * iD2;
-    outer_add(Hb.E11, r1, e0);
-    outer_sub(Hb.E11, ie0, gN1);
+    sym1_add(Hb.E11, al, e0);
+    sym2_add(Hb.E11, -iD2 * gN1, e0);
   }
 
   // Twist.
@@ -464,9 +487,9 @@ inline Vec3 dk1t_mul(const Vec3& e0, const Vec3& kb, double iD, const Vec3& v) {
       // Gauss–Newton part c ∇m ∇mᵀ.
       const Vec3 h0 = (0.5 * il0) * kbg, h1 = (0.5 * il1) * kbg;
       const Vec3 ch0 = c * h0, ch1 = c * h1;
-      outer_add(Hb.E00, ch0, h0);
+      sym1_add(Hb.E00, c, h0);
       outer_add(Hb.E01, ch0, h1);
-      outer_add(Hb.E11, ch1, h1);
+      sym1_add(Hb.E11, c, h1);
       Hb.P[0][0] -= ch0;
       Hb.P[0][1] += ch0;
       Hb.P[1][0] -= ch1;
@@ -474,28 +497,34 @@ inline Vec3 dk1t_mul(const Vec3& e0, const Vec3& kb, double iD, const Vec3& v) {
       Hb.T00 += c;
       Hb.T01 -= c;
       Hb.T11 += c;
-      // c m sym(∂²m): dkg0 = (−2 [t1]× P0 − kbg t1ᵀ P0)/(χ ℓ0), P0 = I − t0 t0ᵀ, as rank-one
-      // updates: [t1]× P0 = [t1]× − (t1 × t0) t0ᵀ and t1ᵀ P0 = (t1 − (t0·t1) t0)ᵀ
-      // (likewise dkg1 with 0 ↔ 1 and the opposite sign of the cross product term);
+      // c m sym(∂²m): with P_j = I − t_j t_jᵀ, ∂κb_g/∂e0 = dkg0 = (−2 [t1]× P0 − κb_g t1ᵀ P0)/(χ ℓ0)
+      // = s0 (−2 [t1]× + 2 (t1×t0) t0ᵀ − κb_g v0ᵀ), s0 = 1/(χ ℓ0), v0 = t1 − (t0·t1) t0, and
+      // dkg1 = s1 (2 [t0]× + 2 (t1×t0) t1ᵀ − κb_g v1ᵀ), v1 = t0 − (t0·t1) t1;
       // J = ∂(∇_e m)/∂e = [[dkg0/(2ℓ0) − κb_g t0ᵀ/(2ℓ0²), dkg1/(2ℓ0)],
       //                    [dkg0/(2ℓ1), dkg1/(2ℓ1) − κb_g t1ᵀ/(2ℓ1²)]], added as ½ c m (J + Jᵀ).
+      // In the diagonal blocks the skew parts cancel; the off-diagonal block is
+      // ½ c m (dkg1/(2ℓ0) + dkg0ᵀ/(2ℓ1)) with s1/ℓ0 = s0/ℓ1 = q = 1/(χ ℓ0 ℓ1).
       const double c01 = t0.dot(t1);
       const Vec3 t1xt0 = t1.cross(t0);
-      const double s0 = ichi * il0, s1 = ichi * il1;
-      Mat3 dkg0 = (-2.0 * s0) * skew(t1);
-      outer_add(dkg0, ((2.0 * s0) * t1xt0), t0);
-      outer_sub(dkg0, (s0 * kbg), (t1 - c01 * t0));
-      Mat3 dkg1 = (2.0 * s1) * skew(t0);
-      outer_add(dkg1, ((2.0 * s1) * t1xt0), t1);
-      outer_sub(dkg1, (s1 * kbg), (t0 - c01 * t1));
+      const Vec3 v0 = t1 - c01 * t0, v1 = t0 - c01 * t1;
+      const double s0 = ichi * il0, s1 = ichi * il1, q = ichi * il0 * il1;
       const double sh = cm * 0.5;
-      Mat3 J00 = (0.5 * il0) * dkg0;
-      outer_sub(J00, ((0.5 * il0 * il0) * kbg), t0);
-      Mat3 J11 = (0.5 * il1) * dkg1;
-      outer_sub(J11, ((0.5 * il1 * il1) * kbg), t1);
-      Hb.E00 += sh * (J00 + J00.transpose());
-      Hb.E11 += sh * (J11 + J11.transpose());
-      Hb.E01 += (sh * 0.5) * (il0 * dkg1 + il1 * dkg0.transpose());
+      sym2_add(Hb.E00, (sh * il0 * s0) * t1xt0 - (sh * 0.5 * il0 * il0) * kbg, t0);
+      sym2_add(Hb.E00, (-sh * 0.5 * il0 * s0) * kbg, v0);
+      sym2_add(Hb.E11, (sh * il1 * s1) * t1xt0 - (sh * 0.5 * il1 * il1) * kbg, t1);
+      sym2_add(Hb.E11, (-sh * 0.5 * il1 * s1) * kbg, v1);
+      const double sq = sh * q;
+      const Vec3 ts = sq * (t0 + t1);  // sq [t0 + t1]×
+      Hb.E01(0, 1) -= ts.z();
+      Hb.E01(0, 2) += ts.y();
+      Hb.E01(1, 0) += ts.z();
+      Hb.E01(1, 2) -= ts.x();
+      Hb.E01(2, 0) -= ts.y();
+      Hb.E01(2, 1) += ts.x();
+      outer_add(Hb.E01, sq * t1xt0, t1);
+      outer_add(Hb.E01, t0, sq * t1xt0);
+      outer_sub(Hb.E01, (0.5 * sq) * kbg, v1);
+      outer_sub(Hb.E01, v0, (0.5 * sq) * kbg);
     }
   }
 
@@ -546,16 +575,16 @@ RodEnergy for_each_element(const RodModel& m, const RodState& s, const EdgeGeom&
   RodEnergy E;
   Vec11 G;
   Mat11 H;
+  // Stretch element k (edge k) rides with the bending element at node k + 1, and the last
+  // edge also with the last one (node N−2), so that every block is scattered once.
   const int k0 = std::max(0, (first_dof - 6 + 3) / 4);  // smallest k with 4k + 6 ≥ first_dof
-  for (int k = k0; k < m.n_edges(); ++k) {
-    E.stretch += stretch_element(m, g, k, hess, G, H);
-    sink(4 * k, 7, G, H);
-  }
   for (int i = std::max(1, k0); i + 1 < m.n_nodes; ++i) {
     double eb = 0.0, et = 0.0;
     bend_twist_element(m, s, g, i, hess, G, H, &eb, &et);
     E.bend += eb;
     E.twist += et;
+    if (i - 1 >= k0) E.stretch += add_stretch_element(m, g, i - 1, hess, G, H, 0);
+    if (i + 2 == m.n_nodes) E.stretch += add_stretch_element(m, g, i, hess, G, H, 4);
     sink(4 * (i - 1), 11, G, H);
   }
   return E;
@@ -834,10 +863,8 @@ inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11
   for_each_element(
       m, s, g, true,
       [&](int base, int size, const Vec11& G, const Mat11& H) {
-        if (size == 7)
-          scatter_element<7>(w, Ax, base, G, H);
-        else
-          scatter_element<11>(w, Ax, base, G, H);
+        (void)size;  // always 11: stretch rides with the bending elements
+        scatter_element<11>(w, Ax, base, G, H);
       },
       kfree);
 
