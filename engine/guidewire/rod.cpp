@@ -20,15 +20,17 @@ constexpr double kMaxStrainJump = 2e-4;  // largest growth of max edge strain ac
 
 // Speed (issue 3 benchmark): the element kernels, the frame update and the substep are
 // marked [[gnu::flatten]] because g++ 12 -O2 leaves many of the small fixed-size Eigen
-// kernels they use out of line (measured: ≈ 18 % of the step was call overhead); the
-// element Hessians use reciprocals instead of repeated divisions and only fill the H8
-// blocks the map to H11 reads; H·v is one symmetric band product after assembly. The
-// system is assembled over the profile of the element blocks, and only its part beyond
-// the sheath-held dof prefix is computed and factorised (substep); the solve takes one
-// right-hand-side column.
+// kernels they use out of line (measured: ≈ 18 % of the step was call overhead), and the
+// 3 × 3 outer products are written out (outer_add, sym1_add, sym2_add) because it also
+// leaves Eigen's outer-product loops rolled (measured: half of the bending element's
+// time). The bending/twist element accumulates its Hessian as 3 × 3 blocks and writes
+// only the upper triangle; terms that vanish identically at the anchored frame are not
+// computed; each stretch element rides with a bending element, so every 11-dof block is
+// scattered once, straight into A's value array. One pass over the free columns forms
+// H·v and scales H into A. The system is assembled over the profile of the element
+// blocks, and only its part beyond the sheath-held dof prefix is computed and factorised
+// (substep); the solve takes one right-hand-side column.
 
-using Vec8 = Eigen::Matrix<double, 8, 1>;
-using Mat8 = Eigen::Matrix<double, 8, 8>;
 using Vec11 = Eigen::Matrix<double, 11, 1>;
 using Mat11 = Eigen::Matrix<double, 11, 11>;
 
