@@ -448,11 +448,11 @@ inline Vec3 dk1t_mul(const Vec3& e0, const Vec3& kb, double iD, const Vec3& v) {
     const Vec3 gN0 = 2.0 * e1.cross(w), gN1 = 2.0 * w.cross(e0);
     const double N = 2.0 * w.dot(e0.cross(e1));
     const double iD2 = iD * iD, al = 2.0 * N * iD2 * iD;
-    const Vec3 r0 = al * e1 - iD2 * gN0;
+    const Vec3 rk0 = al * e1 - iD2 * gN0;
     const Vec3 ie1 = iD2 * e1;
     sym1_add(Hb.E00, al, e1);
     sym2_add(Hb.E00, -iD2 * gN0, e1);
-    outer_add(Hb.E01, r0, e0);
+    outer_add(Hb.E01, rk0, e0);
     outer_sub(Hb.E01, ie1, gN1);
     const Vec3 sw = (2.0 * iD) * w;  // −(2/D)[w]×
     Hb.E01(0, 1) += sw.z();
