@@ -346,14 +346,6 @@ struct BendHess {
   double T00, T01, T11;   // ∂²E/∂θ_j∂θ_k
 };
 
-// (∂κb/∂e0)ᵀ v and (∂κb/∂e1)ᵀ v.
-inline Vec3 dk0t_mul(const Vec3& e1, const Vec3& kb, double iD, const Vec3& v) {
-  return iD * (2.0 * e1.cross(v) - kb.dot(v) * e1);
-}
-inline Vec3 dk1t_mul(const Vec3& e0, const Vec3& kb, double iD, const Vec3& v) {
-  return iD * (2.0 * v.cross(e0) - kb.dot(v) * e0);
-}
-
 [[gnu::flatten]] double bend_twist_element(const RodModel& m, const RodState& s, const EdgeGeom& g, int i, bool hess,
                                            Vec11& G11, Mat11& H11, double* e_bend, double* e_twist) {
   const size_t ii = static_cast<size_t>(i);
@@ -382,18 +374,32 @@ inline Vec3 dk1t_mul(const Vec3& e0, const Vec3& kb, double iD, const Vec3& v) {
   for (int j = 0; j < 2; ++j) {
     const size_t ej = ii - 1 + static_cast<size_t>(j);
     const Vec3& a = (*g.t)[ej];
-    const double il = 1.0 / (*g.len)[ej];
+    const double l = (*g.len)[ej];
+    const double il = 1.0 / l;
     const double c = m.EI[ej] / lbar;
     // Directors u_0 = m2, u_1 = −m1 and f_c = κb·u_c. Since (m1, m2, t) is right-handed,
     // κb·∂u_c/∂θ_j = κb·(a×u_c) = (f_1, −f_0)_c. The transport term (∂u/∂e_j)ᵀκb =
     // −a×(u×κb)/ℓ = (κb (a·u) − u (a·κb))/ℓ vanishes at the anchor (u ⊥ a, κb ⊥ t0, t1),
-    // so ∇_e f_c = ((∂κb/∂e0)ᵀu_c, (∂κb/∂e1)ᵀu_c).
+    // so ∇_e f_c = ((∂κb/∂e0)ᵀu_c, (∂κb/∂e1)ᵀu_c) = ((2 e1×u_c − f_c e1)/D, (2 u_c×e0 − f_c e0)/D).
+    // On edge j itself e_j = ℓ a, and a×u_0 = u_1, a×u_1 = −u_0: for j = 0, u_0×e0 = −ℓ u_1 and
+    // u_1×e0 = ℓ u_0; for j = 1, e1×u_0 = ℓ u_1 and e1×u_1 = −ℓ u_0.
     const Vec3 u0 = (*g.m2)[ej], u1 = -(*g.m1)[ej];
     const double f0 = kb.dot(u0), f1 = kb.dot(u1);
     const double r0 = f0 - kr * m.kappa_bar[ii](0), r1 = f1 - kr * m.kappa_bar[ii](1);
     Eb += 0.5 * c * (r0 * r0 + r1 * r1);
-    const Vec3 ga0 = iD * (2.0 * e1.cross(u0) - f0 * e1), gb0 = iD * (2.0 * u0.cross(e0) - f0 * e0);
-    const Vec3 ga1 = iD * (2.0 * e1.cross(u1) - f1 * e1), gb1 = iD * (2.0 * u1.cross(e0) - f1 * e0);
+    const double l2 = 2.0 * l;
+    Vec3 ga0, gb0, ga1, gb1;
+    if (j == 0) {
+      ga0 = iD * (2.0 * e1.cross(u0) - f0 * e1);
+      ga1 = iD * (2.0 * e1.cross(u1) - f1 * e1);
+      gb0 = iD * (-l2 * u1 - f0 * e0);
+      gb1 = iD * (l2 * u0 - f1 * e0);
+    } else {
+      ga0 = iD * (l2 * u1 - f0 * e1);
+      ga1 = iD * (-l2 * u0 - f1 * e1);
+      gb0 = iD * (2.0 * u0.cross(e0) - f0 * e0);
+      gb1 = iD * (2.0 * u1.cross(e0) - f1 * e0);
+    }
     const double gth0 = f1, gth1 = -f0;
     const double cr0 = c * r0, cr1 = c * r1;
     g0 += cr0 * ga0 + cr1 * ga1;
@@ -416,26 +422,28 @@ inline Vec3 dk1t_mul(const Vec3& e0, const Vec3& kb, double iD, const Vec3& v) {
     const Vec3 w = cr0 * u0 + cr1 * u1;
     wsum += w;
     // Cross terms J_κᵀ J_u + J_uᵀ J_κ: with Σ c r ∂u/∂e_j = ((w·a) I − a wᵀ)/ℓ and w·a = 0,
-    // X_k = (∂κb/∂e_k)ᵀ(−a wᵀ/ℓ) = x_k wᵀ, x_0 = −2 e1×a/(Dℓ), x_1 = −2 a×e0/(Dℓ) (κb·a = 0).
-    const double sx = -2.0 * iD * il;
-    const Vec3 x0 = sx * e1.cross(a), x1 = sx * a.cross(e0);
+    // X_k = (∂κb/∂e_k)ᵀ(−a wᵀ/ℓ) = −(2/(Dℓ)) (e1×a, a×e0)_k wᵀ (κb·a = 0). With a = e_j/ℓ the
+    // other edge's term vanishes and the own one is (e0×e1 = D κb/2) X_j = κb wᵀ/ℓ²:
+    // the diagonal block gets X_j + X_jᵀ, the off-diagonal block nothing.
+    const double il2 = il * il;
+    Mat3& Ejj = j == 0 ? Hb.E00 : Hb.E11;
+    sym2_add(Ejj, il2 * kb, w);
+    // Σ c r ∂u/∂θ_j = a×w = cr0 u_1 − cr1 u_0, and (∂κb/∂e_j)ᵀ(a×w) on the own edge:
+    // (a×w)×e0 = ℓ w for j = 0, e1×(a×w) = −ℓ w for j = 1 (w ⊥ a).
+    const Vec3 au = cr0 * u1 - cr1 * u0;
+    const double kau = kb.dot(au);
     if (j == 0) {
-      sym2_add(Hb.E00, x0, w);
-      outer_add(Hb.E01, w, x1);
+      Hb.P[0][0] += iD * (2.0 * e1.cross(au) - kau * e1);
+      Hb.P[1][0] += iD * (l2 * w - kau * e0);
     } else {
-      outer_add(Hb.E01, x0, w);
-      sym2_add(Hb.E11, x1, w);
+      Hb.P[0][1] += iD * (-l2 * w - kau * e1);
+      Hb.P[1][1] += iD * (2.0 * au.cross(e0) - kau * e0);
     }
-    const Vec3 au = a.cross(w);  // Σ c r ∂u/∂θ_j
-    Hb.P[0][j] += dk0t_mul(e1, kb, iD, au);
-    Hb.P[1][j] += dk1t_mul(e0, kb, iD, au);
     // κb·∂²u/∂e_j² = (a gᵀ + g aᵀ + ½(p qᵀ + q pᵀ) − (κb·w)(I − a aᵀ))/ℓ² with
     // g = a×(w×κb) = 0 (as above), p = κb × a, q = w × a ([a]×ᵀ(sym(κb wᵀ) − (κb·w) I)[a]×).
     // κb·∂²u/∂e_j∂θ_j = −a×((a×w)×κb)/ℓ vanishes likewise; κb·∂²u/∂θ_j² = −κb·w.
-    const Vec3 pk = kb.cross(a), qu = w.cross(a);
+    const Vec3 pk = kb.cross(a), qu = -au;  // q = w × a
     const double fu = kb.dot(w);
-    const double il2 = il * il;
-    Mat3& Ejj = j == 0 ? Hb.E00 : Hb.E11;
     sym2_add(Ejj, (0.5 * il2) * pk, qu);
     sym1_add(Ejj, il2 * fu, a);
     Ejj.diagonal().array() -= il2 * fu;
@@ -446,7 +454,7 @@ inline Vec3 dk1t_mul(const Vec3& e0, const Vec3& kb, double iD, const Vec3& v) {
     // gN = 2 (e1×w, w×e0), gD = (e1, e0), HN = 2 [[0, −[w]×], [[w]×, 0]], HD = [[0, I], [I, 0]].
     const Vec3& w = wsum;
     const Vec3 gN0 = 2.0 * e1.cross(w), gN1 = 2.0 * w.cross(e0);
-    const double N = 2.0 * w.dot(e0.cross(e1));
+    const double N = D * w.dot(kb);  // 2 w·(e0×e1)
     const double iD2 = iD * iD, al = 2.0 * N * iD2 * iD;
     const Vec3 rk0 = al * e1 - iD2 * gN0;
     const Vec3 ie1 = iD2 * e1;
@@ -474,7 +482,8 @@ inline Vec3 dk1t_mul(const Vec3& e0, const Vec3& kb, double iD, const Vec3& v) {
     const double l0 = (*g.len)[ii - 1], l1 = (*g.len)[ii];
     const double chi = 1.0 + t0.dot(t1);
     const double ichi = 1.0 / chi, il0 = 1.0 / l0, il1 = 1.0 / l1;
-    const Vec3 kbg = (2.0 * ichi) * t0.cross(t1);
+    const Vec3 t0xt1 = t0.cross(t1);
+    const Vec3 kbg = (2.0 * ichi) * t0xt1;
     const double GJ = 0.5 * (m.GJ[ii - 1] + m.GJ[ii]);
     const double mt = s.theta[ii] - s.theta[ii - 1] + s.ref_twist[ii];
     const double c = 2.0 * GJ / lbar;
@@ -507,7 +516,7 @@ inline Vec3 dk1t_mul(const Vec3& e0, const Vec3& kb, double iD, const Vec3& v) {
       // In the diagonal blocks the skew parts cancel; the off-diagonal block is
       // ½ c m (dkg1/(2ℓ0) + dkg0ᵀ/(2ℓ1)) with s1/ℓ0 = s0/ℓ1 = q = 1/(χ ℓ0 ℓ1).
       const double c01 = t0.dot(t1);
-      const Vec3 t1xt0 = t1.cross(t0);
+      const Vec3 t1xt0 = -t0xt1;
       const Vec3 v0 = t1 - c01 * t0, v1 = t0 - c01 * t1;
       const double s0 = ichi * il0, s1 = ichi * il1, q = ichi * il0 * il1;
       const double sh = cm * 0.5;
