@@ -451,7 +451,8 @@ options:
                          headless, 30 Hz); the last frames go into the report
   --frames DIR           --render: also write every rendered frame as PNG into DIR
   --no-render            no visual thread (the default)
-  --cache DIR            bake cache (default out/cache); --no-cache disables it
+  --cache DIR            bake and contact cache: anatomy-*.bin, contact-*.bin (default
+                         out/cache); --no-cache disables it
   --help                 this text
 
 The session ends when the autopilot has held the target (or given up), when the
@@ -476,7 +477,8 @@ which depends on wall-clock timing: that one field is not compared for them.
 options:
   --session ID           the session (default: the last one in DB)
   --scenario FILE        the scenario file (default: the path stored with the session)
-  --cache DIR            bake cache (default out/cache); --no-cache disables it
+  --cache DIR            bake and contact cache: anatomy-*.bin, contact-*.bin (default
+                         out/cache); --no-cache disables it
   --help                 this text
 
 exit codes: 0 identical, 1 bad input (no such session, changed scenario), 2 usage,
