@@ -11,6 +11,7 @@
 #include <sstream>
 #include <system_error>
 
+#include "engine/anatomy/springs.h"
 #include "engine/binary_io.h"
 #include "engine/error.h"
 #include "engine/file_util.h"
@@ -43,6 +44,12 @@ static_assert(detail::aggregate_member_count<contact::SpaceBoxes>() == 8,
               "SpaceBoxes changed: update the contact cache (model_cache.cpp) and bump kContactCacheVersion");
 static_assert(detail::aggregate_member_count<ContactBake>() == 3,
               "ContactBake changed: update the contact cache (model_cache.cpp) and bump kContactCacheVersion");
+
+// The key digests these arrays' bytes: no padding (whose bytes are
+// indeterminate) may lie in them.
+static_assert(sizeof(anatomy::Spring) == 2 * sizeof(int) + 2 * sizeof(double), "Spring has padding: digest its fields");
+static_assert(sizeof(anatomy::Tet) == 4 * sizeof(int) && sizeof(anatomy::Facet) == 3 * sizeof(int));
+static_assert(sizeof(anatomy::Vec3) == 3 * sizeof(double));
 
 namespace {
 
