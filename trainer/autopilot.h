@@ -170,6 +170,9 @@ struct AutopilotParams {
   double pullback_past = 0.015;        // m below the ostium level: the pull-back missed the ostium
   double engage_margin = 0.001;        // m outside the parent's lumen: the tip has dropped into the ostium
   bool engage_on_overshoot = true;     // take the branch when the tip drops into it already on the way over
+                                       // (off: backed out of like another side branch. On the library's carotid
+                                       // phantom the wire drops into the left common carotid on every pass, so off
+                                       // gives up at max_retries there; tests/trainer/test_autopilot_pullback.cpp)
 };
 
 // Checks the ranges (hand limits included); throws endo::InputError naming the field.
