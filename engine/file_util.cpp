@@ -96,6 +96,13 @@ void write_file_atomic(const std::string& path, std::string_view bytes) {
   sync_parent(path);
 }
 
+namespace {
+testing::RenameFunction g_rename = nullptr;
+int do_rename(const char* from, const char* to) { return g_rename ? g_rename(from, to) : std::rename(from, to); }
+}  // namespace
+
+void testing::set_write_files_rename(RenameFunction rename) { g_rename = rename; }
+
 void write_files_atomic(const std::vector<std::pair<std::string, std::string_view>>& files) {
   // 1. Every temporary, complete on disk.
   std::vector<std::string> temps;
@@ -132,18 +139,29 @@ void write_files_atomic(const std::vector<std::pair<std::string, std::string_vie
     previous[i] = old;
   }
   for (std::size_t i = 0; i < files.size(); ++i) {
-    if (std::rename(temps[i].c_str(), files[i].first.c_str()) == 0) continue;
+    if (do_rename(temps[i].c_str(), files[i].first.c_str()) == 0) continue;
     const int err = errno;
-    for (std::size_t j = 0; j < i; ++j) {  // back to what was there
+    // Back to what was there. A previous version that cannot be put back is
+    // then the only copy of that file's old contents: it is kept (not
+    // unlinked with the others) and named in the error.
+    std::string kept;
+    for (std::size_t j = 0; j < i; ++j) {
       if (!previous[j].empty()) {
-        if (std::rename(previous[j].c_str(), files[j].first.c_str()) == 0) previous[j].clear();
+        if (do_rename(previous[j].c_str(), files[j].first.c_str()) != 0) {
+          const int restore_err = errno;
+          kept += (kept.empty() ? "" : "; ") + std::string("'") + previous[j] + "' (the previous '" + files[j].first +
+                  "', not restored: " + errno_text(restore_err) + ")";
+        }
+        previous[j].clear();  // renamed back, or kept
       } else {
         ::unlink(files[j].first.c_str());
       }
     }
     for (std::size_t j = i; j < files.size(); ++j) discard_temp(-1, temps[j]);
-    drop_previous();
-    throw InputError(files[i].first, "cannot rename '" + temps[i] + "' over it: " + errno_text(err),
+    drop_previous();  // those of the files not yet replaced: links to what is still there
+    throw InputError(files[i].first,
+                     "cannot rename '" + temps[i] + "' over it: " + errno_text(err) +
+                         (kept.empty() ? std::string() : "; kept " + kept),
                      "a path that can be replaced");
   }
   // 3. Done: the previous versions go.

@@ -27,12 +27,22 @@ void write_file_atomic(const std::string& path, std::string_view bytes);
 //      "<path>.old.<pid>" (its previous version, kept until the end), then each temporary is renamed over its
 //      path in order; a rename that fails puts the files already renamed back
 //      (their previous versions, or removes those that did not exist), removes
-//      the temporaries and throws InputError naming the path;
+//      the temporaries and throws InputError naming the path; a previous
+//      version that cannot be put back either (then the new file stays at its
+//      path) is kept as its "<path>.old.<pid>" and named in that error;
 //   3. the previous versions are unlinked and the folders fsynced.
 // A reader can see a mix of old and new files only during the renames of step
 // 2 (microseconds), never a half-written file; a process killed there leaves
 // the .old/.tmp files beside them.
 void write_files_atomic(const std::vector<std::pair<std::string, std::string_view>>& files);
+
+namespace testing {
+// write_files_atomic's rename (std::rename while none is set, or after
+// set_write_files_rename(nullptr)), so a test can fail a chosen rename. Not
+// thread-safe: set it only while no write_files_atomic runs.
+using RenameFunction = int (*)(const char* from, const char* to);
+void set_write_files_rename(RenameFunction rename);
+}  // namespace testing
 
 // Reads the whole file in binary mode. Throws InputError naming the path when
 // it does not exist, is a directory, or cannot be read.

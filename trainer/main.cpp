@@ -703,7 +703,11 @@ int run_command(const std::vector<std::string>& args) {
     vp.png_dir = frames_dir;
     // The fluoroscopy's CT background, built on the visual thread's worker
     // (the bake cache keeps no volume): the frames show it once it is ready.
-    vp.background_ct = [source = scenario.anatomy] { return scenario_background_ct(source); };
+    // A Surface source has no CT: no worker, and run_timing.json says not loaded.
+    if (scenario.anatomy.kind != endo::anatomy::AnatomySourceKind::Surface)
+      vp.background_ct = [source = scenario.anatomy](const std::atomic<bool>& cancelled) {
+        return scenario_background_ct(source, 40.0, &cancelled);
+      };
     const auto scene_t0 = std::chrono::steady_clock::now();
     auto scene = std::make_shared<const endo::render::Scene>(make_model_scene(*sm.model));
     std::fprintf(stderr, "render: scene built in %.2f s (3D level of detail: %zu facets)\n",
@@ -763,20 +767,24 @@ int run_command(const std::vector<std::string>& args) {
   std::printf("database: %s (session %lld; endotrainer replay %s --session %lld)\n", db_path.c_str(),
               static_cast<long long>(r.session_id), db_path.c_str(), static_cast<long long>(r.session_id));
 
-  ReportInput report;
-  report.scenario = &sm.scenario;
-  report.session = db.session(r.session_id);
-  report.samples = db.load_samples(r.session_id);
-  report.events = r.events;
-  report.metrics = r.metrics;
-  report.score = r.score;
-  report.centerline = &sm.bake.model->centerline;
-  report.lumen = &sm.bake.model->lumen;
-  report.key_frames = std::move(key_frames);
-  std::vector<std::string> files = write_report(report, out_dir);
-  files.push_back(write_run_timing(out_dir, r, cfg.mode, visual_stats ? &*visual_stats : nullptr));
-  std::printf("report: %s\n", files.size() > 1 ? files[1].c_str() : out_dir.c_str());
-  for (const std::string& f : files) std::printf("  %s\n", f.c_str());
+  // After a recorder error the database holds only the committed batches: the
+  // report is that stored stream's (session_report_input), and when it cannot
+  // be read or written either (the disk that failed the recorder), the
+  // summary above and the exit code still stand.
+  try {
+    ReportInput report = session_report_input(db, sm, r, cfg.target_index);
+    report.centerline = &sm.bake.model->centerline;
+    report.lumen = &sm.bake.model->lumen;
+    report.key_frames = std::move(key_frames);
+    if (!report.note.empty()) std::printf("report: %s\n", report.note.c_str());
+    std::vector<std::string> files = write_report(report, out_dir);
+    files.push_back(write_run_timing(out_dir, r, cfg.mode, visual_stats ? &*visual_stats : nullptr));
+    std::printf("report: %s\n", files.size() > 1 ? files[1].c_str() : out_dir.c_str());
+    for (const std::string& f : files) std::printf("  %s\n", f.c_str());
+  } catch (const std::exception& e) {
+    if (r.status == SessionStatus::Complete) throw;
+    std::printf("report: none written (%s)\n", e.what());
+  }
   if (r.status != SessionStatus::Complete) return kIncomplete;
   return r.score.passed ? kOk : kNotPassed;
 }

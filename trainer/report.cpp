@@ -414,6 +414,7 @@ void json_session(JsonWriter& w, const ReportInput& in) {
   w.field("recorded_samples", s.samples);
   w.field("first_sample_time_s", in.samples.empty() ? std::numeric_limits<double>::quiet_NaN() : t0);
   w.field("duration_s", t1 - t0);
+  w.field("note", in.note);
   w.end_object();
 }
 
@@ -1055,6 +1056,7 @@ void html_header(std::string& out, const ReportInput& in) {
   const auto [t0, t1] = time_span(in);
   meta += " · " + human(t1 - t0) + " s, " + std::to_string(in.samples.size()) + " samples";
   out += "<p class=\"meta\">" + html_escape(meta) + "</p>\n";
+  if (!in.note.empty()) out += "<p class=\"meta\" id=\"note\">" + html_escape(in.note) + "</p>\n";
   if (in.scenario != nullptr)
     out += "<p class=\"meta\">Scenario " + html_escape(in.scenario->id) + " (digest " + hex64(in.scenario->digest) +
            ")</p>\n";

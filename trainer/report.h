@@ -68,16 +68,21 @@ struct ReportInput {
   const anatomy::CenterlineGraph* centerline = nullptr;  // drawn under the tip path (optional)
   const anatomy::TriangleMesh* lumen = nullptr;          // its silhouette is drawn (optional)
   std::vector<KeyFrame> key_frames;
+  std::string note;  // e.g. why the record ends early; JSON session.note, a line under the HTML header
 };
 
 // Writes <dir>/report.json and <dir>/report.html atomically as a pair
 // (write_files_atomic); the folder (and its parents) is created. Both texts are
 // produced before anything is written; when either file cannot be written (a
 // full disk, a file size limit, a folder in the way) neither new file appears
-// and a previous report's pair stays as it was, so the folder never holds a
-// report.json and a report.html of different sessions, nor one without the
-// other. Returns {json path, html path}. Throws endo::InputError naming the
-// folder or the file that failed.
+// and a previous report's pair stays as it was. A reader can still see a
+// report.json and a report.html of different sessions during the two renames
+// (microseconds), and a process killed between them leaves such a pair (with
+// the .old/.tmp files beside it); and should putting the old report.json back
+// fail too, the new one stays with the old HTML and the old JSON is kept as
+// report.json.old.<pid>, named in the error (write_files_atomic). Returns
+// {json path, html path}. Throws endo::InputError naming the folder or the
+// file that failed.
 std::vector<std::string> write_report(const ReportInput& input, const std::string& dir);
 
 std::string report_json(const ReportInput& input);  // the JSON text

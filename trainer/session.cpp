@@ -359,6 +359,30 @@ MetricParams session_metric_params(const ScenarioModel& sm, std::size_t target_i
   return p;
 }
 
+ReportInput session_report_input(SessionDatabase& db, const ScenarioModel& sm, const SessionResult& result,
+                                 std::size_t target_index) {
+  ReportInput report;
+  report.scenario = &sm.scenario;
+  report.session = db.session(result.session_id);
+  if (result.reason != StopReason::RecorderError) {
+    report.samples = result.samples.empty() ? db.load_samples(result.session_id) : result.samples;
+    report.events = result.events;
+    report.metrics = result.metrics;
+    report.score = result.score;
+    return report;
+  }
+  // The stored stream alone: what a later `endotrainer report` shows.
+  report.samples = db.load_samples(result.session_id);
+  const MetricParams mp = session_metric_params(sm, target_index);
+  report.events = detect_events(report.samples, mp);
+  report.metrics = compute_metrics(report.samples, mp);
+  report.score = score_session(report.metrics, sm.scenario.rubric);
+  report.note = "the recorder failed (" + result.message + "); this report covers the " +
+                std::to_string(report.samples.size()) + " stored sample(s) of the " + std::to_string(result.steps) +
+                " step(s) run";
+  return report;
+}
+
 SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config) {
   if (!sm.model) throw InputError("run_session", "a ScenarioModel without a Model", "build_scenario_model's result");
   const Model& model = *sm.model;

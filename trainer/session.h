@@ -68,6 +68,7 @@
 #include "trainer/controller.h"
 #include "trainer/metrics.h"
 #include "trainer/recorder.h"
+#include "trainer/report.h"
 #include "trainer/scenario_model.h"
 #include "trainer/scoring.h"
 
@@ -254,6 +255,20 @@ SessionResult run_session(const ScenarioModel& sm, const SessionConfig& config);
 
 // The scenario's metric parameters for a model (sample_period = dt).
 MetricParams session_metric_params(const ScenarioModel& sm, std::size_t target_index);
+
+// The report of a session run_session recorded in `db` (`endotrainer run`):
+// its SessionInfo and stored samples (the result's own when it kept them) with
+// the result's events, metrics and score — those of the stream it recorded.
+// After a recorder error (result.reason == RecorderError) the database holds
+// only the committed batches while the result covers every step the session
+// thread saw, so the report is then built from the stored stream alone, as
+// `endotrainer report` does: detect_events, compute_metrics and the rubric's
+// score of the loaded samples, and ReportInput::note says that the record is
+// truncated (samples stored of steps run). scenario/centerline/lumen/key
+// frames are left to the caller. Throws what the database throws (e.g. the
+// disk that failed the recorder cannot be read either).
+ReportInput session_report_input(SessionDatabase& db, const ScenarioModel& sm, const SessionResult& result,
+                                 std::size_t target_index);
 
 // ---------------------------------------------------------------------------
 // Replay verification (`endotrainer replay`).

@@ -93,19 +93,25 @@ anatomy::PhantomParams background_phantom_params(const anatomy::PhantomParams& s
   return p;
 }
 
-anatomy::Volume scenario_background_ct(const anatomy::AnatomySource& source, double blood_hu) {
+anatomy::Volume scenario_background_ct(const anatomy::AnatomySource& source, double blood_hu,
+                                       const std::atomic<bool>* cancel) {
+  const auto cancelled = [cancel] { return cancel != nullptr && cancel->load(std::memory_order_acquire); };
+  if (cancelled()) return {};
   switch (source.kind) {
     case anatomy::AnatomySourceKind::Phantom: {
       anatomy::Phantom ph = anatomy::make_phantom(background_phantom_params(source.phantom));
+      if (cancelled()) return {};
       return render::blood_filled_ct(std::move(ph.volume), ph.truth_mask, blood_hu);
     }
     case anatomy::AnatomySourceKind::Volume: {
       anatomy::Volume ct = anatomy::read_volume(source.path);
+      if (cancelled()) return {};
       anatomy::SegmentationParams sp;  // as bake_anatomy's "segmentation" stage
       sp.seeds = source.seeds;
       sp.lower_hu = static_cast<float>(source.window_lower_hu);
       sp.upper_hu = static_cast<float>(source.window_upper_hu);
       const anatomy::Mask lumen = anatomy::segment_region_growing(ct, sp);
+      if (cancelled()) return {};
       return render::blood_filled_ct(std::move(ct), lumen, blood_hu);
     }
     case anatomy::AnatomySourceKind::Surface: break;

@@ -31,6 +31,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <atomic>
 
 #include "engine/anatomy/bake.h"
 #include "engine/anatomy/image.h"
@@ -77,18 +78,22 @@ render::Scene make_model_scene(const Model& model, anatomy::Volume ct = {}, cons
 //            render.h "no background").
 // The bake cache keeps no volume (it would add ~15 MB per entry), so this is
 // recomputed per session, off the haptic thread (VisualParams::background_ct).
+// `cancel` (optional) is checked between the phases (generate or read,
+// segment, fill): once it is true the function returns an empty volume; a
+// phase under way runs to its end (make_phantom offers no hook).
 // Throws what make_phantom, read_volume and segment_region_growing throw.
-anatomy::Volume scenario_background_ct(const anatomy::AnatomySource& source, double blood_hu = 40.0);
+anatomy::Volume scenario_background_ct(const anatomy::AnatomySource& source, double blood_hu = 40.0,
+                                       const std::atomic<bool>* cancel = nullptr);
 
-// The grid of a phantom's background CT: the phantom kind's nominal scan box
-// (PhantomParams' default 512 × 512 × 400 voxels of 0.683 × 0.683 × 0.7 mm around
-// LPS (0, 0, 0), i.e. 350 × 350 × 280 mm: the whole body width, so the image
-// shows tissue to its edges rather than the bake's grid cropped to the vessels)
-// at 1.5 mm voxels (or the spec's spacing where coarser; 11 M voxels, the
-// vertebral bodies ~40 mm wide stay well resolved at the fluoroscopy's
-// ~0.3 mm/px), supersampling 1 (each voxel its centre's tissue, so no
-// partial-volume rim of lumen contrast survives outside the truth mask), one
-// thread (it runs on the visual thread's worker).
+// The grid of a phantom's background CT: PhantomParams' default scan box, the
+// same for every phantom kind (512 × 512 × 400 voxels of 0.683 × 0.683 × 0.7 mm
+// around LPS (0, 0, 0), i.e. 350 × 350 × 280 mm: the whole body width, so the
+// image shows tissue to its edges rather than the bake's grid cropped to the
+// vessels), at 1.5 mm voxels or the spec's spacing where coarser (at 1.5 mm:
+// 234 × 234 × 187 ≈ 10.2 M voxels; the vertebral bodies ~40 mm wide stay well
+// resolved at the fluoroscopy's ~0.3 mm/px), supersampling 1 (each voxel its
+// centre's tissue, so no partial-volume rim of lumen contrast survives outside
+// the truth mask), one thread (it runs on the visual thread's worker).
 anatomy::PhantomParams background_phantom_params(const anatomy::PhantomParams& spec);
 
 }  // namespace endo::trainer

@@ -109,6 +109,7 @@ VisualThread::~VisualThread() { stop(); }
 bool VisualThread::start() {
   if (thread_.joinable()) return started_.load() == 1;
   started_.store(0);
+  ct_cancel_.store(false, std::memory_order_release);
   running_.store(true, std::memory_order_release);
   thread_ = std::thread([this] { run(); });
   started_.wait(0, std::memory_order_acquire);
@@ -119,6 +120,7 @@ bool VisualThread::start() {
 }
 
 void VisualThread::stop() {
+  ct_cancel_.store(true, std::memory_order_release);
   running_.store(false, std::memory_order_release);
   if (thread_.joinable()) thread_.join();
 }
@@ -197,22 +199,28 @@ void VisualThread::run() noexcept {
     // fluoroscopy has no background to show, and a niced worker is starved on a
     // loaded CPU (measured: 4.5 s for the CT and no projection within 16 s at
     // load 7 with nice 10).
-    ct_worker_ = std::thread([this] {
-      const auto t0 = std::chrono::steady_clock::now();
-      try {
-        ct_result_ = params_.background_ct();
-      } catch (const std::exception& e) {
-        ct_error_ = e.what();
-      }
-      ct_seconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-      ct_done_.store(true, std::memory_order_release);
-    });
-  }
-  bool ct_installed = false;
-  if (ct_worker_.joinable()) {
+    // Creating the thread may throw (std::system_error: no resources); run()
+    // is noexcept, so that is caught and reported like the CT's own failure.
+    std::string start_error;
+    try {
+      ct_worker_ = std::thread([this] {
+        const auto t0 = std::chrono::steady_clock::now();
+        try {
+          ct_result_ = params_.background_ct(ct_cancel_);
+        } catch (const std::exception& e) {
+          ct_error_ = e.what();
+        }
+        ct_seconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        ct_done_.store(true, std::memory_order_release);
+      });
+    } catch (const std::exception& e) {
+      start_error = std::string("the background CT worker could not be started: ") + e.what();
+    }
     std::lock_guard<std::mutex> lock(mutex_);
     stats_.background_ct_requested = true;
+    stats_.background_ct_error = start_error;
   }
+  bool ct_installed = false;
 
   const haptics::MonotonicClock clock(0);  // clock_nanosleep to the deadline, no spinning
   const std::int64_t period = static_cast<std::int64_t>(std::llround(1e9 / params_.rate_hz));
@@ -248,7 +256,9 @@ void VisualThread::run() noexcept {
     if (ct_worker_.joinable() && !ct_installed && ct_done_.load(std::memory_order_acquire)) {
       ct_worker_.join();
       ct_installed = true;
-      if (ct_error_.empty() && params_.fluoro) {
+      // An empty volume (no voxels, e.g. a Surface source's) is no CT: nothing installed.
+      const bool have_ct = !ct_result_.voxels.empty() && ct_result_.geometry.voxel_count() > 0;
+      if (ct_error_.empty() && params_.fluoro && have_ct) {
         try {
           renderer_->set_ct(std::make_shared<const anatomy::Volume>(std::move(ct_result_)));
           ct_arrived = true;
@@ -257,7 +267,7 @@ void VisualThread::run() noexcept {
         }
       }
       std::lock_guard<std::mutex> lock(mutex_);
-      stats_.background_ct_done = ct_error_.empty();
+      stats_.background_ct_done = ct_arrived;
       stats_.background_ct_seconds = ct_seconds_;
       stats_.background_ct_error = ct_error_;
     }

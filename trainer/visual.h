@@ -109,9 +109,16 @@ struct VisualParams {
   // (so it shares the visual thread's CPU pinning), never on the haptic
   // thread and without delaying start(). Its volume replaces the scene's CT
   // (Renderer::set_ct); the frames before show no background. An exception
-  // leaves the fluoroscopy without background (VisualStats::background_ct_error).
-  // stop() waits for it to finish.
-  std::function<anatomy::Volume()> background_ct;
+  // leaves the fluoroscopy without background (VisualStats::background_ct_error),
+  // and so does an empty volume (no voxels: e.g. a Surface source; neither
+  // done nor an error), or a worker thread that cannot be started (an error).
+  // `cancelled` becomes true when stop() is called: the function should check
+  // it between its phases and return early (what it returns is then not
+  // installed; scenario_background_ct does so). stop() waits for the worker,
+  // i.e. for the phase it is in (a phase cannot be interrupted: a phantom's
+  // make_phantom takes up to ~4.5 s at load 7, so a short session's `run` may
+  // wait that long before it writes the report).
+  std::function<anatomy::Volume(const std::atomic<bool>& cancelled)> background_ct;
 };
 
 struct VisualStats {
@@ -195,6 +202,7 @@ class VisualThread {
   haptics::TimingHistogram render_ns_;
   std::thread ct_worker_;
   std::atomic<bool> ct_done_{false};
+  std::atomic<bool> ct_cancel_{false};  // stop(): the worker returns at its next check
   anatomy::Volume ct_result_;
   std::string ct_error_;
   double ct_seconds_ = 0.0;

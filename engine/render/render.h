@@ -58,7 +58,8 @@
 // faces, no depth write); orbit camera. Level of detail: from afar the lumen
 // is drawn from Scene::lumen_lod (vertex clustering, ~1/3 of the facets) when
 // its measured geometric error spans ≤ View3dSettings::lod_max_error_px at
-// the orbit distance; each coarse vertex takes the dent, deformed normal and
+// the lumen's nearest depth (that of its bounding sphere: the orbit distance
+// minus the sphere's radius when the camera orbits its centre); each coarse vertex takes the dent, deformed normal and
 // grade colour of its nearest lumen vertex, so the halo and the dent show on
 // it too (to the cluster size, ~1.75 mean edges). Lighting is evaluated per vertex
 // (two-sided Lambert + Blinn–Phong headlight). The deformed wall: each

@@ -517,8 +517,24 @@ struct Renderer::Impl {
   };
   std::unique_ptr<BackgroundJob> job;  // the asynchronous background being computed
 
+  // The rest lumen's bounding sphere (centre: its box's centre; radius: its
+  // farthest vertex from there), for the 3D level of detail's nearest depth.
+  Vec3 lumen_centre = Vec3::Zero();
+  double lumen_radius = 0.0;
+
   Impl(std::shared_ptr<const Scene> s, const ContextParams& cp)
-      : scene(std::move(s)), context(cp), ct(scene, &scene->ct) {}
+      : scene(std::move(s)), context(cp), ct(scene, &scene->ct) {
+    const std::vector<Vec3>& v = scene->lumen.vertices;
+    if (!v.empty()) {
+      Vec3 lo = v.front(), hi = v.front();
+      for (const Vec3& p : v) {
+        lo = lo.cwiseMin(p);
+        hi = hi.cwiseMax(p);
+      }
+      lumen_centre = 0.5 * (lo + hi);
+      for (const Vec3& p : v) lumen_radius = std::max(lumen_radius, (p - lumen_centre).norm());
+    }
+  }
 
   bool has_lod() const { return lod_vao != 0; }
 
@@ -1308,10 +1324,17 @@ Frame Renderer::render_3d(const RenderSnapshot& s, const OrbitCamera& cam, const
   glEnable(GL_CULL_FACE);
   glUniform1f(uniform(m.lit_prog, "alpha_scale"), static_cast<float>(std::clamp(vs.vessel_alpha, 0.0, 1.0)));
   // Level of detail: the coarse lumen when its geometric error spans at most
-  // lod_max_error_px pixels at the orbit distance (f = height / (2 tan(fov/2)) px
-  // per unit of depth).
-  const double px_per_m = 0.5 * cam.height / std::tan(0.5 * cam.fov_y_rad) / cam.distance_m;
-  const bool coarse = m.has_lod() && vs.lod_max_error_px > 0 && sc.lumen_lod_error_m * px_per_m <= vs.lod_max_error_px;
+  // lod_max_error_px pixels at the lumen's nearest depth (f = height / (2
+  // tan(fov/2)) px per unit of depth; a length δ at depth z spans f δ / z px).
+  // The nearest depth of the lumen's bounding sphere (centre c, radius ρ) is
+  // (c − eye)·forward − ρ: the orbit distance − ρ when the camera orbits c. A
+  // camera at or inside that depth gets the full lumen. (The wall's dents, a
+  // few mm, are not in ρ.)
+  const Vec3 forward = (cam.target - eye).normalized();
+  const double nearest_m = (m.lumen_centre - eye).dot(forward) - m.lumen_radius;
+  const bool coarse = m.has_lod() && vs.lod_max_error_px > 0 && nearest_m > 0 &&
+                      sc.lumen_lod_error_m * (0.5 * cam.height / std::tan(0.5 * cam.fov_y_rad)) / nearest_m <=
+                          vs.lod_max_error_px;
   glBindVertexArray(coarse ? m.lod_vao : m.lumen_vao);
   const std::size_t facets = coarse ? sc.lumen_lod.facets.size() : sc.lumen.facets.size();
   for (GLenum cull : {GL_FRONT, GL_BACK}) {

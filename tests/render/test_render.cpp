@@ -823,8 +823,22 @@ TEST(View3d, LevelOfDetailForFarCamerasFollowsDentAndGrade) {
   EXPECT_EQ(changed_far, 0) << "and only there";
   EXPECT_EQ(r.render_3d(s, cam, vs).rgba, halo.rgba);
   // The switch: the coarse lumen from the distance at which its error spans
-  // lod_max_error_px pixels (f = (height/2) / tan(fov/2) px at unit depth), the full one closer.
-  const double switch_m = scene->lumen_lod_error_m * (0.5 * cam.height / std::tan(0.5 * cam.fov_y_rad)) / vs.lod_max_error_px;
+  // lod_max_error_px pixels (f = (height/2) / tan(fov/2) px at unit depth) at
+  // the lumen's nearest depth, the full one closer. The camera orbits the
+  // origin, the tube's centre (symmetric about it), so that depth is the
+  // distance − the bounding radius (the capsule's half length, 35 + 5 mm).
+  Vec3 lo = scene->lumen.vertices.front(), hi = lo;
+  for (const Vec3& v : scene->lumen.vertices) {
+    lo = lo.cwiseMin(v);
+    hi = hi.cwiseMax(v);
+  }
+  const Vec3 centre = 0.5 * (lo + hi);
+  double rho = 0.0;
+  for (const Vec3& v : scene->lumen.vertices) rho = std::max(rho, (v - centre).norm());
+  EXPECT_NEAR(rho, 0.040, h);
+  EXPECT_LT(centre.norm(), 1e-9);
+  const double switch_m =
+      rho + scene->lumen_lod_error_m * (0.5 * cam.height / std::tan(0.5 * cam.fov_y_rad)) / vs.lod_max_error_px;
   cam.distance_m = 1.05 * switch_m;
   r.render_3d(s, cam, vs);
   EXPECT_TRUE(r.last_3d_used_lod());

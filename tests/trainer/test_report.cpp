@@ -8,6 +8,8 @@
 #include <charconv>
 #include <csignal>
 #include <cmath>
+#include <cerrno>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
@@ -990,6 +992,64 @@ TEST(Report, FailedHtmlWriteKeepsThePreviousPair) {
 
 // ---------------------------------------------------------------------------
 // Size of a long session
+
+// The HTML rename fails and so does putting the old report.json back: the new
+// JSON stays (nothing can undo it), and the old JSON — now its only copy — is
+// kept as report.json.old.<pid> and named in the error, never unlinked.
+int fail_html_and_json_restore(const char* from, const char* to) {
+  const std::string f = from, t = to;
+  const auto ends = [](const std::string& s, const std::string& tail) {
+    return s.size() >= tail.size() && s.compare(s.size() - tail.size(), tail.size(), tail) == 0;
+  };
+  if (ends(t, "/report.html") || (f.find(".old.") != std::string::npos && ends(t, "/report.json"))) {
+    errno = EACCES;
+    return -1;
+  }
+  return std::rename(from, to);
+}
+
+TEST(Report, UnrestorableJsonIsKeptAndNamed) {
+  const Scenario sc = small_scenario();
+  const ReportInput old_in = basic_input(&sc);
+  ReportInput new_in = old_in;
+  new_in.session.id = 99;
+  const std::string dir = temp_dir("unrestorable");
+  write_report(old_in, dir);
+  const std::string old_json = read_file(dir + "/report.json"), old_html = read_file(dir + "/report.html");
+  endo::testing::set_write_files_rename(&fail_html_and_json_restore);
+  std::string where, what;
+  try {
+    write_report(new_in, dir);
+  } catch (const InputError& e) {
+    where = e.where();
+    what = e.what();
+  }
+  endo::testing::set_write_files_rename(nullptr);
+  const std::string kept = dir + "/report.json.old." + std::to_string(getpid());
+  EXPECT_EQ(where, dir + "/report.html") << what;
+  EXPECT_NE(what.find("kept '" + kept + "'"), std::string::npos) << what;
+  EXPECT_EQ(read_file(dir + "/report.json"), report_json(new_in));
+  EXPECT_EQ(read_file(dir + "/report.html"), old_html);
+  ASSERT_TRUE(fs::exists(kept));
+  EXPECT_EQ(read_file(kept), old_json);
+  std::vector<std::string> names;
+  for (const auto& e : fs::directory_iterator(dir)) names.push_back(e.path().filename().string());
+  std::sort(names.begin(), names.end());
+  EXPECT_EQ(names, (std::vector<std::string>{"report.html", "report.json", fs::path(kept).filename().string()}));
+  fs::remove_all(dir);
+}
+
+// A note (e.g. a truncated record's) is in the JSON session and, escaped, under the HTML header.
+TEST(Report, NoteIsInBothDocuments) {
+  const Scenario sc = small_scenario();
+  ReportInput in = basic_input(&sc);
+  EXPECT_NE(report_json(in).find("\"note\":\"\""), std::string::npos);
+  EXPECT_EQ(report_html(in).find("id=\"note\""), std::string::npos);
+  in.note = "the recorder failed <disk full>";
+  EXPECT_NE(report_json(in).find("\"note\":\"the recorder failed <disk full>\""), std::string::npos);
+  EXPECT_NE(report_html(in).find("<p class=\"meta\" id=\"note\">the recorder failed &lt;disk full&gt;</p>"),
+            std::string::npos);
+}
 
 TEST(Report, TenMinuteSessionPageStaysSmall) {
   const Scenario sc = small_scenario();

@@ -6,6 +6,7 @@
 // a session killed with SIGKILL keeps every committed batch (end to end).
 #include <gtest/gtest.h>
 #include <sqlite3.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -279,6 +280,87 @@ TEST(Session, SessionWithoutKeptSamplesHasTheSameEventsMetricsAndRecord) {
   expect_events_equal(db.load_events(r.session_id), r.events);
 }
 
+// The recorder fails mid-session (a file size limit stands in for a full
+// disk: SQLite's WAL write fails with EFBIG). The session thread counted every
+// sample it popped, but the database holds only the committed batches; the
+// report `run` writes (session_report_input) is the stored stream's: its
+// samples, detect_events and compute_metrics of them, and a note that says so —
+// never the result's events and metrics over steps the record does not hold.
+TEST(Session, RecorderFailureReportIsTheStoredStreams) {
+  const ScenarioModel& sm = small_scenario_model();
+  const OfflineRun& ref = reference();
+  TempDir dir("recfail");
+  const std::string path = dir.file("s.sqlite");
+  SessionDatabase db(path);
+  ScriptController controller(script());
+  SessionConfig cfg;
+  cfg.controller = &controller;
+  cfg.db = &db;
+  cfg.keep_samples = false;
+  cfg.batch_samples = 100;
+  std::uintmax_t used = 0;
+  for (const char* suffix : {"", "-wal"}) {
+    std::error_code ec;
+    const auto n = std::filesystem::file_size(path + suffix, ec);
+    if (!ec) used = std::max(used, n);
+  }
+  rlimit old{};
+  ASSERT_EQ(getrlimit(RLIMIT_FSIZE, &old), 0);
+  rlimit lim = old;
+  lim.rlim_cur = static_cast<rlim_t>(used + 96 * 1024);  // a few batches, not the 3002 samples
+  void (*old_handler)(int) = std::signal(SIGXFSZ, SIG_IGN);
+  ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &lim), 0);
+  SessionResult r;
+  try {
+    r = run_session(sm, cfg);
+  } catch (...) {
+    setrlimit(RLIMIT_FSIZE, &old);
+    std::signal(SIGXFSZ, old_handler);
+    throw;
+  }
+  ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &old), 0);
+  std::signal(SIGXFSZ, old_handler);
+
+  ASSERT_EQ(r.reason, StopReason::RecorderError) << r.message;
+  EXPECT_EQ(r.status, SessionStatus::Failed);
+  const std::vector<Sample> stored = db.load_samples(r.session_id);
+  ASSERT_GT(stored.size(), 0u);
+  ASSERT_LT(static_cast<std::int64_t>(stored.size()), r.steps);
+  expect_prefix_bit_equal(stored, ref.samples, stored.size());
+
+  const ReportInput report = session_report_input(db, sm, r, 0);
+  const MetricParams mp = session_metric_params(sm, 0);
+  ASSERT_EQ(report.samples.size(), stored.size());
+  expect_prefix_bit_equal(report.samples, stored, stored.size());
+  expect_events_equal(report.events, detect_events(stored, mp));
+  EXPECT_TRUE(metrics_equal(report.metrics, compute_metrics(stored, mp)));
+  EXPECT_NEAR(report.metrics.procedure_time, static_cast<double>(stored.size()) * sm.model->params.dt, 1e-9);
+  EXPECT_FALSE(metrics_equal(report.metrics, r.metrics));  // the result covers steps the record lacks
+  const Score score = score_session(report.metrics, sm.scenario.rubric);
+  EXPECT_EQ(report.score.passed, score.passed);
+  EXPECT_TRUE(report.score.overall == score.overall || (std::isnan(score.overall) && std::isnan(report.score.overall)));
+  EXPECT_NE(report.note.find("covers the " + std::to_string(stored.size()) + " stored sample(s) of the " +
+                             std::to_string(r.steps) + " step(s) run"),
+            std::string::npos)
+      << report.note;
+  EXPECT_EQ(report.session.id, r.session_id);
+
+  // A session that recorded everything reports its own events and metrics,
+  // with no note.
+  TempDir ok_dir("recok");
+  SessionDatabase ok_db(ok_dir.file("s.sqlite"));
+  ScriptController c2(script());
+  cfg.controller = &c2;
+  cfg.db = &ok_db;
+  const SessionResult ok = run_session(sm, cfg);
+  ASSERT_EQ(ok.status, SessionStatus::Complete);
+  const ReportInput ok_report = session_report_input(ok_db, sm, ok, 0);
+  ASSERT_EQ(ok_report.samples.size(), ref.samples.size());
+  EXPECT_TRUE(metrics_equal(ok_report.metrics, ok.metrics));
+  expect_events_equal(ok_report.events, ok.events);
+  EXPECT_TRUE(ok_report.note.empty());
+}
+
 TEST(Session, ReplayFindsATamperedRecord) {
   const ScenarioModel& sm = small_scenario_model();
   const OfflineRun& ref = reference();
@@ -479,6 +561,7 @@ class ForceLogDevice final : public haptics::Device {
   void write(const haptics::DeviceForce& f) noexcept override {
     inner_.write(f);
     if (forces.size() < forces.capacity()) forces.push_back(inner_.last_force().axial_force_n);
+    write_count.fetch_add(1, std::memory_order_release);
   }
   void enable_forces(bool on) noexcept override {
     inner_.enable_forces(on);
@@ -486,37 +569,30 @@ class ForceLogDevice final : public haptics::Device {
   }
   haptics::DeviceStatus status() const noexcept override { return inner_.status(); }
   std::vector<double> forces;  // axial force of every write, in order
+  std::atomic<std::size_t> write_count{0};  // writes so far (readable from another thread)
   bool forces_enabled = false;
 
  private:
   haptics::ScriptedDevice inner_;
 };
 
-// The session thread stalls (another connection holds the database's write
-// lock for 1.5 s, so the recorder's commit waits in SQLite's busy handler)
-// while a real-time device session runs with a 128-record ring: the haptic
-// thread overflows the ring, ends the session and commands zero force from
-// then on, while the session thread is still stuck; once the lock goes, the
-// session ends `failed` with a message naming the overflow, everything before
-// it is recorded, and the device is left at zero force with forces disabled.
+// The session thread stalls (on_progress runs on it: the test blocks it there
+// once 200 samples are recorded, until the device has taken ring capacity +
+// 400 more writes) while a real-time device session runs with a 128-record
+// ring: the haptic thread overflows the ring, ends the session and commands
+// zero force from then on, while the session thread is still stuck; once it
+// goes on, the session ends `failed` with a message naming the overflow,
+// everything before it is recorded, and the device is left at zero force with
+// forces disabled. Nothing here depends on timing: the stall lasts until the
+// writes it waits for have happened.
 TEST(Session, StalledRecorderOverflowsTheRingAndFailsTheSessionAtZeroForce) {
   const ScenarioModel& sm = small_scenario_model();
   TempDir dir("overflow");
-  const std::string path = dir.file("s.sqlite");
-  SessionDatabase db(path);
+  SessionDatabase db(dir.file("s.sqlite"));
   ForceLogDevice device(script(), sm.model->params.dt, 100000);
-  std::atomic<int> phase{0};  // 1: the session runs; 2: the lock is held
-  std::thread locker([&] {
-    while (phase.load() == 0) std::this_thread::sleep_for(std::chrono::milliseconds(1));
-    sqlite3* other = nullptr;
-    ASSERT_EQ(sqlite3_open(path.c_str(), &other), SQLITE_OK);
-    sqlite3_busy_timeout(other, 10000);
-    ASSERT_EQ(sqlite3_exec(other, "BEGIN IMMEDIATE", nullptr, nullptr, nullptr), SQLITE_OK) << sqlite3_errmsg(other);
-    phase.store(2);
-    std::this_thread::sleep_for(std::chrono::milliseconds(1500));
-    EXPECT_EQ(sqlite3_exec(other, "COMMIT", nullptr, nullptr, nullptr), SQLITE_OK);
-    sqlite3_close(other);
-  });
+  constexpr std::size_t kRing = 128;
+  bool stalled = false, stall_timed_out = false;
+  std::size_t writes_at_stall = 0;
   SessionConfig cfg;
   cfg.mode = SessionMode::Realtime;
   cfg.device = &device;
@@ -524,13 +600,25 @@ TEST(Session, StalledRecorderOverflowsTheRingAndFailsTheSessionAtZeroForce) {
   cfg.max_time_s = 20.0;
   cfg.loop.realtime = false;
   cfg.force_limits.max_force_n = 0.5;
-  cfg.ring_capacity = 128;
-  cfg.on_progress = [&](const SessionProgress&) {
-    if (phase.load() == 0) phase.store(1);
+  cfg.ring_capacity = kRing;
+  cfg.on_progress = [&](const SessionProgress& p) {
+    if (stalled || p.samples < 200) return;
+    stalled = true;
+    // Every sample popped so far was written first: from here at most kRing
+    // records fit before the push that overflows.
+    writes_at_stall = device.write_count.load(std::memory_order_acquire);
+    const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (device.write_count.load(std::memory_order_acquire) < writes_at_stall + kRing + 400) {
+      if (std::chrono::steady_clock::now() > give_up) {
+        stall_timed_out = true;  // the loop stopped writing: reported below
+        break;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
   };
   const SessionResult r = run_session(sm, cfg);
-  if (phase.load() == 0) phase.store(1);  // let the locker end if the session never reported progress
-  locker.join();
+  ASSERT_TRUE(stalled) << "the session never recorded 200 samples";
+  EXPECT_FALSE(stall_timed_out) << "the loop did not keep writing while the session thread stalled";
 
   EXPECT_EQ(r.status, SessionStatus::Failed);
   EXPECT_EQ(r.reason, StopReason::RingOverflow);
@@ -539,8 +627,9 @@ TEST(Session, StalledRecorderOverflowsTheRingAndFailsTheSessionAtZeroForce) {
                            std::to_string(r.steps)),
             std::string::npos)
       << r.message;
-  ASSERT_GT(r.steps, 100);
-  EXPECT_LT(r.steps, 10000);  // it ended at the stall, not at the time limit
+  ASSERT_GE(r.steps, 200);
+  // It ended at the stall: no more than the ring held after the stall began.
+  EXPECT_LE(static_cast<std::size_t>(r.steps), writes_at_stall + kRing + 1);
   // The record holds every step before the overflow, and says why it ends.
   const SessionInfo info = db.session(r.session_id);
   EXPECT_EQ(info.status, SessionStatus::Failed);

@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <algorithm>
 #include <cmath>
 #include <memory>
@@ -314,6 +315,21 @@ TEST(BackgroundCt, VolumeIsTheFileSegmentedWithTheScenariosSeeds) {
   // A missing file is the volume reader's clear error.
   src.path = ::testing::TempDir() + "/no_such_ct.nrrd";
   EXPECT_THROW(scenario_background_ct(src), InputError);
+}
+
+// A raised cancel flag ends it before the first phase: an empty volume, and a
+// Volume source's file is not even read (no error for a missing one).
+TEST(BackgroundCt, CancelledBeforeStartReturnsNoCt) {
+  const std::atomic<bool> cancelled{true};
+  anatomy::AnatomySource src;
+  src.kind = anatomy::AnatomySourceKind::Volume;
+  src.path = ::testing::TempDir() + "/no_such_ct.nrrd";
+  EXPECT_TRUE(scenario_background_ct(src, 40.0, &cancelled).voxels.empty());
+  src.kind = anatomy::AnatomySourceKind::Phantom;
+  EXPECT_TRUE(scenario_background_ct(src, 40.0, &cancelled).voxels.empty());
+  const std::atomic<bool> go_on{false};
+  src.kind = anatomy::AnatomySourceKind::Volume;
+  EXPECT_THROW(scenario_background_ct(src, 40.0, &go_on), InputError);
 }
 
 TEST(BackgroundCt, SurfaceHasNoCt) {

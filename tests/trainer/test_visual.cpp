@@ -12,11 +12,14 @@
 #include <unistd.h>
 
 #include <cmath>
+#include <atomic>
+#include <chrono>
 #include <filesystem>
 #include <functional>
 #include <mutex>
 #include <string>
 #include <vector>
+#include <thread>
 
 #include "engine/anatomy/marching_cubes.h"
 #include "engine/anatomy/phantom.h"
@@ -181,7 +184,7 @@ int grey_at(const render::Frame& f, const render::CArm& c, const Eigen::Vector3d
 TEST(VisualThread, BackgroundCtArrivesFromTheWorkerAndShowsTheSpine) {
   RenalWorld w;
   VisualParams params = fluoro_only_params();
-  params.background_ct = [src = w.source] { return scenario_background_ct(src); };
+  params.background_ct = [src = w.source](const std::atomic<bool>& c) { return scenario_background_ct(src, 40.0, &c); };
   VisualThread v(w.scene, prototype_like(w.snapshot), params);
   ASSERT_TRUE(v.start()) << v.error();
   v.write_snapshot() = w.snapshot;
@@ -213,21 +216,41 @@ TEST(VisualThread, WithoutCtTheFluoroscopyHasNoBackground) {
   // render.h: no CT → L_ct = 0 everywhere and the window [−0.025, 0.25] (span 0.5),
   // so away from wire and vessel every pixel is (0.25 − 0)/0.275 → 232 of 255.
   RenalWorld w;
-  for (int failing = 0; failing < 2; ++failing) {
+  // 0: no background_ct; 1: it throws; 2: it returns an empty volume (a
+  // Surface source's): no CT, neither done nor an error.
+  for (int failing = 0; failing < 3; ++failing) {
     VisualParams params = fluoro_only_params();
-    if (failing)
-      params.background_ct = []() -> anatomy::Volume { throw InputError("ct.nrrd", "no such file", "a CT volume"); };
+    std::atomic<bool> called{false};
+    if (failing == 1)
+      params.background_ct = [](const std::atomic<bool>&) -> anatomy::Volume {
+        throw InputError("ct.nrrd", "no such file", "a CT volume");
+      };
+    if (failing == 2)
+      params.background_ct = [&called](const std::atomic<bool>&) {
+        called = true;
+        return anatomy::Volume{};
+      };
     VisualThread v(w.scene, prototype_like(w.snapshot), params);
     ASSERT_TRUE(v.start()) << v.error();
     v.write_snapshot() = w.snapshot;
     v.publish();
-    ASSERT_TRUE(wait_for([&] { return v.stats().frames_rendered >= 2 && (!failing || !v.stats().background_ct_error.empty()); }));
+    ASSERT_TRUE(wait_for([&] { return v.stats().frames_rendered >= 2 && (failing != 1 || !v.stats().background_ct_error.empty()); }));
+    if (failing == 2) {
+      // The worker's result is looked at by the tick after it finished: two more frames.
+      ASSERT_TRUE(wait_for([&] { return called.load(); }));
+      const std::uint64_t after = v.stats().ticks;
+      ASSERT_TRUE(wait_for([&] { return v.stats().ticks >= after + 3; }));
+      v.send(VisualCommand::key_frame(1));  // a key frame request: one more rendered frame after the result was seen
+      const std::uint64_t rendered = v.stats().frames_rendered;
+      ASSERT_TRUE(wait_for([&] { return v.stats().frames_rendered > rendered; }));
+    }
     const auto frame = v.latest_frame(VisualView::Fluoro);
     v.stop();
     const VisualStats st = v.stats();
     EXPECT_EQ(st.fluoro_frames_with_background, 0u);
     EXPECT_FALSE(st.background_ct_done);
-    if (failing) {
+    EXPECT_EQ(st.background_ct_requested, failing != 0);
+    if (failing == 1) {
       EXPECT_NE(st.background_ct_error.find("ct.nrrd"), std::string::npos) << st.background_ct_error;
     } else {
       EXPECT_EQ(st.background_ct_error, "");
@@ -239,6 +262,35 @@ TEST(VisualThread, WithoutCtTheFluoroscopyHasNoBackground) {
     EXPECT_EQ(grey_at(*frame, c, spine), 232);
     EXPECT_EQ(grey_at(*frame, c, lateral), 232);
   }
+}
+
+// stop() raises the worker's cancel flag: a background_ct that runs until it
+// is cancelled ends, and what it returns then is not installed.
+TEST(VisualThread, StopCancelsTheBackgroundCtWorker) {
+  RenalWorld w;
+  VisualParams params = fluoro_only_params();
+  std::atomic<bool> entered{false}, saw_cancel{false};
+  params.background_ct = [&](const std::atomic<bool>& cancelled) {
+    entered = true;
+    for (int i = 0; i < 60'000 && !cancelled.load(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    saw_cancel = cancelled.load();
+    anatomy::Volume ct;  // a valid 2³ CT: it would be installed were it not cancelled
+    ct.geometry.size = {2, 2, 2};
+    ct.voxels.assign(8, 1000.0f);
+    return ct;
+  };
+  VisualThread v(w.scene, prototype_like(w.snapshot), params);
+  ASSERT_TRUE(v.start()) << v.error();
+  v.write_snapshot() = w.snapshot;
+  v.publish();
+  ASSERT_TRUE(wait_for([&] { return entered.load() && v.stats().frames_rendered >= 1; }));
+  v.stop();
+  EXPECT_TRUE(saw_cancel.load());
+  const VisualStats st = v.stats();
+  EXPECT_TRUE(st.background_ct_requested);
+  EXPECT_FALSE(st.background_ct_done);
+  EXPECT_EQ(st.background_ct_error, "");
+  EXPECT_EQ(st.fluoro_frames_with_background, 0u);
 }
 
 TEST(VisualThread, RendersOnlyWhenSomethingChanged) {
