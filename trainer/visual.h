@@ -166,7 +166,9 @@ class VisualThread {
   // Control side (one thread). start() returns once the thread has its GL
   // context and renderer (true), or failed to get them (false, error()).
   bool start();
-  void stop();  // ends the loop after its current tick and joins
+  // Ends the loop after its current tick and joins; raises the background CT
+  // worker's cancel flag and waits for it (for the phase it is in).
+  void stop();
   bool running() const noexcept { return running_.load(std::memory_order_acquire); }
   std::string error() const;
   // Into the mailbox (one producer thread); false when it is full.
