@@ -97,11 +97,11 @@ void write_file_atomic(const std::string& path, std::string_view bytes) {
 }
 
 namespace {
-testing::RenameFunction g_rename = nullptr;
+file_util_testing::RenameFunction g_rename = nullptr;
 int do_rename(const char* from, const char* to) { return g_rename ? g_rename(from, to) : std::rename(from, to); }
 }  // namespace
 
-void testing::set_write_files_rename(RenameFunction rename) { g_rename = rename; }
+void file_util_testing::set_write_files_rename(RenameFunction rename) { g_rename = rename; }
 
 void write_files_atomic(const std::vector<std::pair<std::string, std::string_view>>& files) {
   // 1. Every temporary, complete on disk.

@@ -36,13 +36,13 @@ void write_file_atomic(const std::string& path, std::string_view bytes);
 // the .old/.tmp files beside them.
 void write_files_atomic(const std::vector<std::pair<std::string, std::string_view>>& files);
 
-namespace testing {
+namespace file_util_testing {  // (not "testing": tests use nested testing namespaces)
 // write_files_atomic's rename (std::rename while none is set, or after
 // set_write_files_rename(nullptr)), so a test can fail a chosen rename. Not
 // thread-safe: set it only while no write_files_atomic runs.
 using RenameFunction = int (*)(const char* from, const char* to);
 void set_write_files_rename(RenameFunction rename);
-}  // namespace testing
+}  // namespace file_util_testing
 
 // Reads the whole file in binary mode. Throws InputError naming the path when
 // it does not exist, is a directory, or cannot be read.

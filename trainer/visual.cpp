@@ -258,7 +258,9 @@ void VisualThread::run() noexcept {
       ct_installed = true;
       // An empty volume (no voxels, e.g. a Surface source's) is no CT: nothing installed.
       const bool have_ct = !ct_result_.voxels.empty() && ct_result_.geometry.voxel_count() > 0;
-      if (ct_error_.empty() && params_.fluoro && have_ct) {
+      // Nor is a volume that arrives after stop() cancelled the worker (the loop is ending).
+      const bool cancelled = ct_cancel_.load(std::memory_order_acquire);
+      if (ct_error_.empty() && params_.fluoro && have_ct && !cancelled) {
         try {
           renderer_->set_ct(std::make_shared<const anatomy::Volume>(std::move(ct_result_)));
           ct_arrived = true;

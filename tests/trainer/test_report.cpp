@@ -1016,7 +1016,7 @@ TEST(Report, UnrestorableJsonIsKeptAndNamed) {
   const std::string dir = temp_dir("unrestorable");
   write_report(old_in, dir);
   const std::string old_json = read_file(dir + "/report.json"), old_html = read_file(dir + "/report.html");
-  endo::testing::set_write_files_rename(&fail_html_and_json_restore);
+  endo::file_util_testing::set_write_files_rename(&fail_html_and_json_restore);
   std::string where, what;
   try {
     write_report(new_in, dir);
@@ -1024,7 +1024,7 @@ TEST(Report, UnrestorableJsonIsKeptAndNamed) {
     where = e.where();
     what = e.what();
   }
-  endo::testing::set_write_files_rename(nullptr);
+  endo::file_util_testing::set_write_files_rename(nullptr);
   const std::string kept = dir + "/report.json.old." + std::to_string(getpid());
   EXPECT_EQ(where, dir + "/report.html") << what;
   EXPECT_NE(what.find("kept '" + kept + "'"), std::string::npos) << what;
