@@ -134,13 +134,20 @@ void restore_collision_state(State& s) {
 // Residual of the loaded contact model at the step's end x̃: the contact force
 // there, f̃ (contacts_predicted), against what the loaded linearisation about the
 // start x₀ predicted, f₀ − K₀ (x̃ − x₀) (zero for a node not loaded). Only nodes in
-// contact at x̃ count (a node that left the wall leaves its loaded spring as it was).
+// contact at x̃ count (a node that left the wall leaves its loaded spring as it
+// was). A node free at x₀ (a new contact: the active-set change) counts with the
+// whole residual, |f̃|; a node in contact at both ends with the residual along its
+// loaded lumen normal n₀ only, n₀·(f̃ − pred): the part of the wall force its
+// stiffness block K₀ = k n₀n₀ᵀ models (step.h, "Contact correction").
 bool needs_correction(const Model& m, const State& s) {
   const double tol = kContactCorrectionTolerance * m.coupling_stiffness;
   for (size_t k = 0; k < s.in_contact.size(); ++k) {
     if (!s.in_contact[k]) continue;
-    const Vector3d pred = s.contacts.force[k] - s.contacts.stiffness[k] * (s.rod.x[k] - s.rod_start.x[k]);
-    if ((s.contacts_predicted.force[k] - pred).squaredNorm() > tol * tol) return true;
+    const Vector3d r = s.contacts_predicted.force[k] -
+                       (s.contacts.force[k] - s.contacts.stiffness[k] * (s.rod.x[k] - s.rod_start.x[k]));
+    const Vector3d& n0 = s.contacts.normal[k];
+    const bool loaded = s.in_contact_start[k] && n0.squaredNorm() > 0.0;
+    if (loaded ? std::abs(n0.dot(r)) > tol : r.squaredNorm() > tol * tol) return true;
   }
   return false;
 }

@@ -35,7 +35,9 @@
 // So after the rod step the contacts are found at its end x̃; where the loaded
 // model f₀ − K₀(x̃ − x₀) misses the force found there, f̃, by more than
 // kContactCorrectionTolerance · k_c on some node in contact (10 µm of
-// penetration at the coupling stiffness), the step is redone once from its start
+// penetration at the coupling stiffness; for a node in contact at both x₀ and
+// x̃ only the residual along its loaded lumen normal n₀ counts, see below), the
+// step is redone once from its start
 // with those contacts linearised at x̃ and carried back to x₀,
 //   f(x) ≈ f̃ − K̃ (x − x̃) = [f̃ + K̃ (x̃ − x₀)] − K̃ (x − x₀),
 // friction loaded with the normal force at x̃ (ContactSet::normal_load); nodes
@@ -47,6 +49,25 @@
 // the look at x̃ are discarded (restored) and the contacts found at the end of
 // the redone step are the next step's loaded set. State::corrections counts
 // the redone steps.
+// Which residual: the active-set change (a node free at x₀, in contact at x̃)
+// is what the loaded set cannot see and what bounces, so it counts whole (|f̃|,
+// its loaded force being 0). A node in contact at both ends is already in the
+// system matrix with K₀ = k n₀n₀ᵀ: its residual is the linearisation error of
+// the one linearly-implicit step (Baraff & Witkin 1998 §5 take one Newton step;
+// the rod's own elastic forces get no more), and of it only the component along
+// n₀, n₀·(f̃ − f₀ + K₀(x̃ − x₀)), is the part K₀ models (penetration, the
+// wall's stiffening); the tangential rest is the contact normal turning. On the
+// full-size renal scenario pressed 40 mm past the target, that turning was the
+// cause of 63 % of steps corrected (2026-12-12, bench_step
+// BM_StepRenalScenarioPressed): node 183, 0.47 mm deep in a crease of the lumen
+// surface, whose SSP alternates between the crease's facets (god-object walk of
+// proxy.h: at a concave crease the nearest facet changes discontinuously),
+// force 0.048 N, magnitude predicted to 0.002 N, direction turned ~16° (residual
+// 0.0139 N > 0.01 N); the correction's redone step did not stop it (the crease
+// is in the geometry, not the step), so the next step was corrected again. A
+// lagged turn of the force by one step is no bounce (the normal stiffness is in
+// the matrix, |f| is continuous across the crease) and costs at most
+// |f| · |n₁ − n₀| of lateral force for one step.
 // Nodes still inside the introducer sheath are prescribed by the sheath and
 // are not tracked (their proxies start when they pass the entry point).
 // The rod nodes are the wire's centreline: contact is with the lumen surface
