@@ -67,7 +67,10 @@
 // is in the geometry, not the step), so the next step was corrected again. A
 // lagged turn of the force by one step is no bounce (the normal stiffness is in
 // the matrix, |f| is continuous across the crease) and costs at most
-// |f| · |n₁ − n₀| of lateral force for one step.
+// |f| · |n₁ − n₀| of lateral force for one step. Test: test_step_robustness
+// AWireHeldPressedIntoTheRenalIsNotCorrectedInMostSteps (small phantom: 12 % →
+// 0.7 % of held steps corrected at the end of the working length, 37 % → 15 %
+// 65 mm past the target, where the rest is the tip's normal force changing).
 // Nodes still inside the introducer sheath are prescribed by the sheath and
 // are not tracked (their proxies start when they pass the entry point).
 // The rod nodes are the wire's centreline: contact is with the lumen surface

@@ -242,5 +242,64 @@ TEST(StepRobustness, ReleaseFromDeepInTheRenalHasNoForceJumpBeyondTheHipMotion) 
   EXPECT_EQ(st.faults.total(), faults);
 }
 
+// The wire held pressed into the left renal artery: from the target (190 mm)
+// the wire is pushed `push` deeper at 20 mm/s (at most to 0.5 mm short of the
+// end of its working length), settled 0.3 s, then held at ±0.5 mm, 1 Hz, for
+// 1000 steps (as the bench BM_StepRenalScenarioPressed on the full phantom).
+// Returns the fraction of the held steps the contact correction redid.
+double held_corrected_fraction(double push, double* contacts_mean) {
+  const trainer::ScenarioModel& sm = small_renal_scenario();
+  const Model& m = *sm.model;
+  trainer::Autopilot pilot(m, sm.scenario);
+  State st = make_state(m);
+  trainer::OfflineOptions o;
+  o.max_time_s = 60.0;
+  trainer::run_offline(m, st, pilot, o);
+  EXPECT_TRUE(pilot.finished());
+  Input in = st.input;
+  const double deepest = std::min(in.insertion_m + push, guidewire::clamp_insertion(m.rod, 1e3) - 0.5e-3);
+  while (in.insertion_m < deepest) {
+    in.insertion_m = std::min(deepest, in.insertion_m + 0.02 * m.params.dt);
+    step(m, st, in);
+  }
+  for (int k = 0; k < 300; ++k) step(m, st, in);
+  const std::int64_t c0 = st.corrections, f0 = st.faults.total();
+  const int steps = 1000;
+  long contacts = 0;
+  for (int k = 0; k < steps; ++k) {
+    const Input ik{deepest + 0.5e-3 * std::sin(2.0 * 3.14159265358979 * k * m.params.dt), in.rotation_rad};
+    contacts += step(m, st, ik).contact_count;
+  }
+  EXPECT_EQ(st.faults.total(), f0);
+  *contacts_mean = static_cast<double>(contacts) / steps;
+  return static_cast<double>(st.corrections - c0) / steps;
+}
+
+// The limit cycle of the contact correction (issue 4, step.h "Contact
+// correction", "Which residual"): a wire resting against the wall under a
+// steady push is (nearly) a steady state of the contact model, so its steps
+// are not redone. With the whole residual counted on loaded nodes too, the
+// held steps of this fixture (pushes 5–80 mm past the target, every 5 mm)
+// were corrected 0–0.5 % of the time except at 65 mm (37.2 %) and at the end
+// of the working length (12.0 %), nodes in contact at both ends whose contact
+// normal turns from step to step (crease, facet/edge of the proxy); measured
+// 2026-12-12 with the normal residual: 15.4 % and 0.7 %. The 65 mm case is
+// not a rest: the tip (node 199, ~0.1 mm deep on a facet/edge pair) changes
+// its normal force by ~half of its 23 mN between steps (residual along n₀
+// 10–14 mN > 10 mN), a dynamic the correction rightly redoes. Bounds: the end
+// of the working length ≤ 3 % (12 % before), 65 mm ≤ 25 % (37 % before).
+TEST(StepRobustness, AWireHeldPressedIntoTheRenalIsNotCorrectedInMostSteps) {
+  double contacts = 0.0;
+  const double at_end = held_corrected_fraction(1.0, &contacts);
+  std::printf("held at the end of the working length: %.1f %% of steps corrected, %.1f contacts\n", 100.0 * at_end,
+              contacts);
+  EXPECT_GT(contacts, 3.0);  // it is pressed against the wall
+  EXPECT_LE(at_end, 0.03);
+  const double at65 = held_corrected_fraction(0.065, &contacts);
+  std::printf("held 65 mm past the target: %.1f %% of steps corrected, %.1f contacts\n", 100.0 * at65, contacts);
+  EXPECT_GT(contacts, 3.0);
+  EXPECT_LE(at65, 0.25);
+}
+
 }  // namespace
 }  // namespace endo
