@@ -136,9 +136,10 @@ void restore_collision_state(State& s) {
 // start x₀ predicted, f₀ − K₀ (x̃ − x₀) (zero for a node not loaded). Only nodes in
 // contact at x̃ count (a node that left the wall leaves its loaded spring as it
 // was). A node free at x₀ (a new contact: the active-set change) counts with the
-// whole residual, |f̃|; a node in contact at both ends with the residual along its
-// loaded lumen normal n₀ only, n₀·(f̃ − pred): the part of the wall force its
-// stiffness block K₀ = k n₀n₀ᵀ models (step.h, "Contact correction").
+// whole residual r, |r| = |f̃|; a node in contact at both ends with r split along
+// its loaded lumen normal n₀ and across it: |n₀·r| against the tolerance, the
+// tangential part against the larger of the tolerance and |f̃|/2 (step.h,
+// "Which residual").
 bool needs_correction(const Model& m, const State& s) {
   const double tol = kContactCorrectionTolerance * m.coupling_stiffness;
   for (size_t k = 0; k < s.in_contact.size(); ++k) {
@@ -147,7 +148,13 @@ bool needs_correction(const Model& m, const State& s) {
                        (s.contacts.force[k] - s.contacts.stiffness[k] * (s.rod.x[k] - s.rod_start.x[k]));
     const Vector3d& n0 = s.contacts.normal[k];
     const bool loaded = s.in_contact_start[k] && n0.squaredNorm() > 0.0;
-    if (loaded ? std::abs(n0.dot(r)) > tol : r.squaredNorm() > tol * tol) return true;
+    if (!loaded) {
+      if (r.squaredNorm() > tol * tol) return true;
+      continue;
+    }
+    const double rn = n0.dot(r);
+    const double rt = std::sqrt(std::max(0.0, r.squaredNorm() - rn * rn));
+    if (std::abs(rn) > tol || rt > std::max(tol, 0.5 * s.contacts_predicted.force[k].norm())) return true;
   }
   return false;
 }

@@ -52,25 +52,31 @@
 // Which residual: the active-set change (a node free at x₀, in contact at x̃)
 // is what the loaded set cannot see and what bounces, so it counts whole (|f̃|,
 // its loaded force being 0). A node in contact at both ends is already in the
-// system matrix with K₀ = k n₀n₀ᵀ: its residual is the linearisation error of
+// system matrix with K₀ = k n₀n₀ᵀ: its residual r is the linearisation error of
 // the one linearly-implicit step (Baraff & Witkin 1998 §5 take one Newton step;
-// the rod's own elastic forces get no more), and of it only the component along
-// n₀, n₀·(f̃ − f₀ + K₀(x̃ − x₀)), is the part K₀ models (penetration, the
-// wall's stiffening); the tangential rest is the contact normal turning. On the
-// full-size renal scenario pressed 40 mm past the target, that turning was the
-// cause of 63 % of steps corrected (2026-12-12, bench_step
-// BM_StepRenalScenarioPressed): node 183, 0.47 mm deep in a crease of the lumen
-// surface, whose SSP alternates between the crease's facets (god-object walk of
-// proxy.h: at a concave crease the nearest facet changes discontinuously),
-// force 0.048 N, magnitude predicted to 0.002 N, direction turned ~16° (residual
-// 0.0139 N > 0.01 N); the correction's redone step did not stop it (the crease
-// is in the geometry, not the step), so the next step was corrected again. A
-// lagged turn of the force by one step is no bounce (the normal stiffness is in
-// the matrix, |f| is continuous across the crease) and costs at most
-// |f| · |n₁ − n₀| of lateral force for one step. Test: test_step_robustness
-// AWireHeldPressedIntoTheRenalIsNotCorrectedInMostSteps (small phantom: 12 % →
-// 0.7 % of held steps corrected at the end of the working length, 37 % → 15 %
-// 65 mm past the target, where the rest is the tip's normal force changing).
+// the rod's own elastic forces get no more). Its component along n₀, n₀·r, is
+// the part K₀ models (penetration, the wall's stiffening) and counts against
+// the tolerance; the tangential rest is the contact normal turning, |r_t| ≈
+// |f̃| · 2 sin(Δθ/2), and counts only beyond max(tolerance, |f̃|/2), i.e. a turn
+// of Δθ > 29° within the step (the node moved onto another part of the wall:
+// treated like the active-set change). Why: on the full-size renal scenario
+// pressed 40 mm past the target the whole residual had 63 % of the steps
+// corrected (2026-12-12, bench_step BM_StepRenalScenarioPressed): node 183,
+// 0.47 mm deep in a crease of the lumen surface, whose SSP alternates between
+// the crease's facets (god-object walk of proxy.h: at a concave crease the
+// nearest facet changes discontinuously), force 0.048 N, magnitude predicted to
+// 0.002 N, direction turned ~16° (|r| 0.0139 N > 0.01 N); the redone step
+// cannot remove that (it is the geometry), so the next step was corrected
+// again: a limit cycle. A lagged turn of the force by one step is no bounce (the
+// normal stiffness is in the matrix, |f| is continuous across the crease) and
+// costs at most |f̃|/2 of lateral force for one step. Counting the normal part
+// alone (no tangential bound) also ends the cycle but let the renal pull-back
+// of test_step_robustness (nodes sliding round the ostium while the wire turns)
+// jump 1.46 mm in a step instead of 0.82 mm; with the |f̃|/2 bound: 0.86 mm.
+// Test: test_step_robustness AWireHeldPressedIntoTheRenalIsNotCorrectedInMostSteps
+// (small phantom: 12 % → 1.2 % of held steps corrected at the end of the working
+// length, 37 % → 16 % 65 mm past the target, where the rest is the tip's normal
+// force changing by half between steps).
 // Nodes still inside the introducer sheath are prescribed by the sheath and
 // are not tracked (their proxies start when they pass the entry point).
 // The rod nodes are the wire's centreline: contact is with the lumen surface

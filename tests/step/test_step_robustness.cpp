@@ -278,12 +278,12 @@ double held_corrected_fraction(double push, double* contacts_mean) {
 // The limit cycle of the contact correction (issue 4, step.h "Contact
 // correction", "Which residual"): a wire resting against the wall under a
 // steady push is (nearly) a steady state of the contact model, so its steps
-// are not redone. With the whole residual counted on loaded nodes too, the
+// are not redone. With the whole residual counted on loaded nodes, the
 // held steps of this fixture (pushes 5–80 mm past the target, every 5 mm)
 // were corrected 0–0.5 % of the time except at 65 mm (37.2 %) and at the end
 // of the working length (12.0 %), nodes in contact at both ends whose contact
 // normal turns from step to step (crease, facet/edge of the proxy); measured
-// 2026-12-12 with the normal residual: 15.4 % and 0.7 %. The 65 mm case is
+// 2026-12-12 with the residual split (step.h): 15.7 % and 1.2 %. The 65 mm case is
 // not a rest: the tip (node 199, ~0.1 mm deep on a facet/edge pair) changes
 // its normal force by ~half of its 23 mN between steps (residual along n₀
 // 10–14 mN > 10 mN), a dynamic the correction rightly redoes. Bounds: the end
