@@ -115,7 +115,7 @@ const trainer::ScenarioModel& small_renal_scenario() {
 // the angled tip left the renal ostium (k ≈ 971–973: tip jumps 1.5, 3.9,
 // 4.6 mm, 23 contacts, 4.3 N), so the tighter bounds (1 mm per step, the
 // scenario's 1.5 N) are not asserted here. (From the target, where the
-// autopilot now stops, the pull-back measured 0.82 mm, 0.37 N, 9 contacts on
+// autopilot now stops, the pull-back measured 0.82 mm, 0.37 N, 9 contacts (0.86 mm, 0.23 N, 9 with step.h "Which residual") on
 // 2026-12-12; from 10–70 mm deeper than the target, with the current contact
 // correction and rod, no snap: ≤ 0.97 mm per step, force changes ≤ 0.3 N;
 // the release from deep is checked against its derived bound below.)
