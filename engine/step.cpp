@@ -134,13 +134,27 @@ void restore_collision_state(State& s) {
 // Residual of the loaded contact model at the step's end x̃: the contact force
 // there, f̃ (contacts_predicted), against what the loaded linearisation about the
 // start x₀ predicted, f₀ − K₀ (x̃ − x₀) (zero for a node not loaded). Only nodes in
-// contact at x̃ count (a node that left the wall leaves its loaded spring as it was).
+// contact at x̃ count (a node that left the wall leaves its loaded spring as it
+// was). A node free at x₀ (a new contact: the active-set change) counts with the
+// whole residual r, |r| = |f̃|; a node in contact at both ends with r split along
+// its loaded lumen normal n₀ and across it: |n₀·r| against the tolerance, the
+// tangential part against the larger of the tolerance and |f̃|/2 (step.h,
+// "Which residual").
 bool needs_correction(const Model& m, const State& s) {
   const double tol = kContactCorrectionTolerance * m.coupling_stiffness;
   for (size_t k = 0; k < s.in_contact.size(); ++k) {
     if (!s.in_contact[k]) continue;
-    const Vector3d pred = s.contacts.force[k] - s.contacts.stiffness[k] * (s.rod.x[k] - s.rod_start.x[k]);
-    if ((s.contacts_predicted.force[k] - pred).squaredNorm() > tol * tol) return true;
+    const Vector3d r = s.contacts_predicted.force[k] -
+                       (s.contacts.force[k] - s.contacts.stiffness[k] * (s.rod.x[k] - s.rod_start.x[k]));
+    const Vector3d& n0 = s.contacts.normal[k];
+    const bool loaded = s.in_contact_start[k] && n0.squaredNorm() > 0.0;
+    if (!loaded) {
+      if (r.squaredNorm() > tol * tol) return true;
+      continue;
+    }
+    const double rn = n0.dot(r);
+    const double rt = std::sqrt(std::max(0.0, r.squaredNorm() - rn * rn));
+    if (std::abs(rn) > tol || rt > std::max(tol, 0.5 * s.contacts_predicted.force[k].norm())) return true;
   }
   return false;
 }
