@@ -218,6 +218,10 @@ void BM_HapticLoopSoak(benchmark::State& state) {
       state.counters["contacts_max"] = stepper.contacts_max;
       state.counters["pressed_contacts_mean"] = stepper.pressed_steps ? static_cast<double>(stepper.pressed_contacts_sum) / static_cast<double>(stepper.pressed_steps) : 0.0;
       state.counters["stepper_fault_steps"] = static_cast<double>(stepper.faults);
+      // The step's own slow paths (read after loop.stop(): the loop thread is joined).
+      state.counters["rod_substep_retries"] = static_cast<double>(stepper.state().rod.counters.substep_retries);
+      state.counters["rod_regularised"] = static_cast<double>(stepper.state().rod.counters.regularised);
+      state.counters["contact_corrections"] = static_cast<double>(stepper.state().corrections);
     }
     std::printf("\nhaptic loop soak: %.0f Hz for %.1f s, load thread %s, tick %s\n", g_opt.rate_hz, g_opt.duration_s,
                 g_opt.load ? "on" : "off",
