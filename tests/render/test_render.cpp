@@ -656,15 +656,18 @@ TEST(View3d, OrbitCameraPutsTheTargetInTheMiddleAndTheLeftOnTheRight) {
   EXPECT_LT(centroid(r.render_3d(s, cam, vs)).y(), 20);
 }
 
-TEST(View3d, WallNearTheWireShowsItsGrade) {
-  // A straight tube of radius 5 mm along z, its centerline, weights 0 (eq. 4:
-  // safe d < r/3, warning < 2r/3, dangerous < r).
-  const double R = 5e-3, h = 0.5e-3;
+// A straight tube of radius kTubeRadius along z from −35 to +35 mm (capped by
+// the distance field's clamp), marched on a grid of spacing h with 2·half_xy + 1
+// × 2·half_xy + 1 × 2·half_z + 1 voxels centred on the origin, and its
+// centerline (one branch, 71 points 1 mm apart, radius kTubeRadius).
+constexpr double kTubeRadius = 5e-3;
+std::shared_ptr<const Scene> tube_scene(double h, int half_xy, int half_z) {
+  const double R = kTubeRadius;
   anatomy::Image<float> field;
-  const int n[3] = {31, 31, 171};
+  const int n[3] = {2 * half_xy + 1, 2 * half_xy + 1, 2 * half_z + 1};
   field.geometry.size = {n[0], n[1], n[2]};
   field.geometry.spacing = Vec3::Constant(h);
-  field.geometry.origin = Vec3(-15 * h, -15 * h, -85 * h);
+  field.geometry.origin = Vec3(-half_xy * h, -half_xy * h, -half_z * h);
   field.voxels.resize(field.geometry.voxel_count());
   for (int k = 0; k < n[2]; ++k)
     for (int j = 0; j < n[1]; ++j)
@@ -683,8 +686,15 @@ TEST(View3d, WallNearTheWireShowsItsGrade) {
     q.arclength = 1e-3 * i;
     cl.branches[0].points.push_back(q);
   }
-  auto scene = std::make_shared<const Scene>(
+  return std::make_shared<const Scene>(
       make_scene(anatomy::marching_cubes(field, 0.0f), anatomy::Volume{}, anatomy::Mask{}, cl, {}));
+}
+
+TEST(View3d, WallNearTheWireShowsItsGrade) {
+  // A straight tube of radius 5 mm along z, its centerline, weights 0 (eq. 4:
+  // safe d < r/3, warning < 2r/3, dangerous < r).
+  const double R = kTubeRadius, h = 0.5e-3;
+  auto scene = tube_scene(h, 15, 85);
   Renderer r(scene);
   RenderSnapshot s;
   s.wire_nodes = {Vec3(0, -0.9 * R, 0.0), Vec3(0, 0, 0.02)};  // dangerous (towards the camera), safe
@@ -722,32 +732,8 @@ TEST(View3d, WallNearTheWireShowsItsGrade) {
 // cameras; the coarse frame is close to the full one, close cameras use the
 // full lumen, and the coarse wall follows the dent and shows the grade halo.
 TEST(View3d, LevelOfDetailForFarCamerasFollowsDentAndGrade) {
-  const double R = 5e-3, h = 0.35e-3;
-  anatomy::Image<float> field;
-  const int n[3] = {41, 41, 231};
-  field.geometry.size = {n[0], n[1], n[2]};
-  field.geometry.spacing = Vec3::Constant(h);
-  field.geometry.origin = Vec3(-20 * h, -20 * h, -115 * h);
-  field.voxels.resize(field.geometry.voxel_count());
-  for (int k = 0; k < n[2]; ++k)
-    for (int j = 0; j < n[1]; ++j)
-      for (int i = 0; i < n[0]; ++i) {
-        const Vec3 p = field.geometry.index_to_physical(Vec3(i, j, k));
-        const double z = std::clamp(p.z(), -0.035, 0.035);
-        field.at(i, j, k) = static_cast<float>(R - (p - Vec3(0, 0, z)).norm());
-      }
-  anatomy::CenterlineGraph cl;
-  cl.branches.resize(1);
-  cl.branches[0].name = "tube";
-  for (int i = 0; i <= 70; ++i) {
-    anatomy::CenterlinePoint q;
-    q.position = Vec3(0, 0, -0.035 + 1e-3 * i);
-    q.radius = R;
-    q.arclength = 1e-3 * i;
-    cl.branches[0].points.push_back(q);
-  }
-  auto scene = std::make_shared<const Scene>(
-      make_scene(anatomy::marching_cubes(field, 0.0f), anatomy::Volume{}, anatomy::Mask{}, cl, {}));
+  const double R = kTubeRadius, h = 0.35e-3;
+  auto scene = tube_scene(h, 20, 115);
   const std::size_t full = scene->lumen.facets.size(), coarse = scene->lumen_lod.facets.size();
   ASSERT_GE(full, kLodMinFacets);
   EXPECT_LT(coarse, full / 2);
