@@ -83,23 +83,78 @@ CenterlineLookup::CenterlineLookup(const CenterlineGraph& graph, const Centerlin
   grid_origin_ = lo;
   const double half_diag = 0.5 * std::sqrt(3.0) * cell_;
   const std::size_t ncells = static_cast<std::size_t>(dims_[0]) * dims_[1] * dims_[2];
+  const std::size_t nseg = segments_.size();
+
+  // Candidate lists per block of B³ cells (B = coarse_block), by the cells' own test: for a
+  // block with centre M and half-diagonal H, the segments with dist(M, s) ≤ Δ + 2H, Δ =
+  // min_s dist(M, s). A cell C of the block (centre m, half-diagonal h) lies inside the
+  // block's box, so |m − M| ≤ H − h, and
+  //  - the segment s* nearest m is in the block's list:
+  //      dist(M, s*) ≤ δ + |m − M| ≤ Δ + 2|m − M| ≤ Δ + 2H   (δ ≤ Δ + |m − M|);
+  //  - so is every segment of C's list (dist(m, s) ≤ δ + 2h):
+  //      dist(M, s) ≤ δ + 2h + |m − M| ≤ Δ + 2h + 2|m − M| ≤ Δ + 2H.
+  // Scanning the block's list (increasing ids) therefore gives C the same distances, the
+  // same δ and the same list as scanning every segment. Blocks on the far faces reach past
+  // the grid; their boxes still contain their cells. The block bound carries a relative
+  // slack far above rounding (it only lengthens a block's list).
+  const int B = std::max(1, params.coarse_block);
+  std::array<int, 3> bdims{};
+  for (int a = 0; a < 3; ++a) bdims[a] = (dims_[a] + B - 1) / B;
+  const std::size_t nblocks = static_cast<std::size_t>(bdims[0]) * bdims[1] * bdims[2];
+  std::vector<std::size_t> block_begin(nblocks + 1, 0);
+  std::vector<std::int32_t> block_segments;
+  std::vector<double> d2(nseg);
+  if (B > 1) {  // (B = 1: every cell scans every segment)
+    const double block_half_diag = half_diag * B;
+    for (int k = 0; k < bdims[2]; ++k)
+      for (int j = 0; j < bdims[1]; ++j)
+        for (int i = 0; i < bdims[0]; ++i) {
+          const Eigen::Vector3d m = grid_origin_ + (cell_ * B) * Eigen::Vector3d(i + 0.5, j + 0.5, k + 0.5);
+          double best = std::numeric_limits<double>::infinity();
+          for (std::size_t s = 0; s < nseg; ++s) {
+            double t;
+            d2[s] = squared_distance(segments_[s], m, t);
+            best = std::min(best, d2[s]);
+          }
+          const double bound = (std::sqrt(best) + 2.0 * block_half_diag) * (1.0 + 1e-6) + 1e-9 * cell_;
+          const double bound2 = bound * bound;
+          for (std::size_t s = 0; s < nseg; ++s)
+            if (d2[s] <= bound2) block_segments.push_back(static_cast<std::int32_t>(s));
+          const std::size_t b = static_cast<std::size_t>(i) + bdims[0] * (static_cast<std::size_t>(j) + bdims[1] * static_cast<std::size_t>(k));
+          block_begin[b + 1] = block_segments.size();
+        }
+  }
+
   cell_begin_.assign(ncells + 1, 0);
-  std::vector<double> d2(segments_.size());
+  std::vector<std::int32_t> scan;  // the candidates of the cell's block
+  std::vector<double> scan_d2;
+  scan.reserve(nseg);
+  scan_d2.reserve(nseg);
   for (int k = 0; k < dims_[2]; ++k)
     for (int j = 0; j < dims_[1]; ++j)
       for (int i = 0; i < dims_[0]; ++i) {
+        scan.clear();
+        if (B == 1) {
+          for (std::size_t s = 0; s < nseg; ++s) scan.push_back(static_cast<std::int32_t>(s));
+        } else {
+          const std::size_t b = static_cast<std::size_t>(i / B) +
+                                bdims[0] * (static_cast<std::size_t>(j / B) + bdims[1] * static_cast<std::size_t>(k / B));
+          scan.assign(block_segments.begin() + static_cast<std::ptrdiff_t>(block_begin[b]),
+                      block_segments.begin() + static_cast<std::ptrdiff_t>(block_begin[b + 1]));
+        }
         const Eigen::Vector3d m = grid_origin_ + cell_ * Eigen::Vector3d(i + 0.5, j + 0.5, k + 0.5);
         double best = std::numeric_limits<double>::infinity();
-        for (std::size_t s = 0; s < segments_.size(); ++s) {
+        scan_d2.resize(scan.size());
+        for (std::size_t q = 0; q < scan.size(); ++q) {
           double t;
-          d2[s] = squared_distance(segments_[s], m, t);
-          best = std::min(best, d2[s]);
+          scan_d2[q] = squared_distance(segments_[static_cast<std::size_t>(scan[q])], m, t);
+          best = std::min(best, scan_d2[q]);
         }
         // dist(m, s) ≤ δ + 2 h_C, with a relative slack for rounding (only grows the list).
         const double bound = (std::sqrt(best) + 2.0 * half_diag) * (1.0 + 1e-9) + 1e-12 * cell_;
         const double bound2 = bound * bound;
-        for (std::size_t s = 0; s < segments_.size(); ++s)
-          if (d2[s] <= bound2) cell_segments_.push_back(static_cast<std::int32_t>(s));
+        for (std::size_t q = 0; q < scan.size(); ++q)
+          if (scan_d2[q] <= bound2) cell_segments_.push_back(scan[q]);
         const std::size_t c = static_cast<std::size_t>(i) + dims_[0] * (static_cast<std::size_t>(j) + dims_[1] * static_cast<std::size_t>(k));
         if (cell_segments_.size() > std::numeric_limits<std::uint32_t>::max())
           throw InputError("CenterlineLookup: grid", "more than 2^32 candidate entries", "a coarser cell_size");

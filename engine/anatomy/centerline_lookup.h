@@ -11,6 +11,8 @@
 //   segment s can only be nearest if dist(x, s) ≤ δ + h_C, which needs
 //   dist(m, s) ≤ δ + 2 h_C (triangle inequality). The cell stores exactly the
 //   segments passing this conservative test, so one cell's list is complete.
+//   The construction scans a block's list for each of its cells instead of
+//   every segment (CenterlineLookupParams::coarse_block; the same lists).
 //
 // A query outside the grid (which covers the centerline's bounds grown by twice
 // the largest radius) scans all segments. nearest() allocates nothing, does
@@ -34,6 +36,11 @@ struct CenterlineLookupParams {
   int max_cells = 1 << 17;
   // Grid margin beyond the centerline bounds as a multiple of the largest radius.
   double margin_radii = 2.0;
+  // Construction only: blocks of coarse_block³ cells first get a candidate
+  // list by the same test (block centre, block half-diagonal), and each cell
+  // of a block scans only its block's list (the lists are then the same as a
+  // scan of every segment; see the .cpp). 1 scans every segment per cell.
+  int coarse_block = 4;
 };
 
 class CenterlineLookup {

@@ -473,6 +473,35 @@ TEST(CenterlineLookup, EqualsBruteForceOn10000RandomPoints) {
   EXPECT_EQ(near, 5000);
 }
 
+TEST(CenterlineLookup, BlockedConstructionGivesTheSameCandidateLists) {
+  // The construction scans a block's candidate list per cell instead of every segment
+  // (coarse_block); the lists must be the ones of the full scan (coarse_block = 1): the
+  // same total length, and the same answers bit for bit, inside and outside the grid.
+  std::mt19937_64 rng(7);
+  const CenterlineGraph g = random_graph(rng, 5, 400);
+  CenterlineLookupParams full, blocked4, blocked7;
+  full.coarse_block = 1;
+  blocked4.coarse_block = 4;
+  blocked7.coarse_block = 7;  // blocks that do not divide the grid
+  for (CenterlineLookupParams* p : {&full, &blocked4, &blocked7}) p->max_cells = 1 << 14;  // a fast full scan
+  const CenterlineLookup a(g, full), b(g, blocked4), c(g, blocked7);
+  EXPECT_GT(a.mean_candidates(), 1.0);
+  EXPECT_EQ(a.mean_candidates(), b.mean_candidates());
+  EXPECT_EQ(a.mean_candidates(), c.mean_candidates());
+  std::uniform_real_distribution<double> u(-0.12, 0.12);
+  for (int n = 0; n < 20000; ++n) {
+    const V x(u(rng), u(rng), u(rng));
+    const auto ra = a.nearest(x), rb = b.nearest(x), rc = c.nearest(x);
+    ASSERT_EQ(ra.branch, rb.branch) << n;
+    ASSERT_EQ(ra.segment, rb.segment) << n;
+    ASSERT_EQ(ra.t, rb.t) << n;
+    ASSERT_EQ(ra.distance, rb.distance) << n;
+    ASSERT_EQ(ra.segment, rc.segment) << n;
+    ASSERT_EQ(ra.branch, rc.branch) << n;
+    ASSERT_EQ(ra.distance, rc.distance) << n;
+  }
+}
+
 TEST(CenterlineLookup, NearestDoesNotAllocate) {
   std::mt19937_64 rng(3);
   const CenterlineGraph g = random_graph(rng, 5, 400);
