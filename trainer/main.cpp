@@ -36,6 +36,7 @@
 #include "haptics/scripted_device.h"
 #include "haptics/udp_device.h"
 #include "trainer/autopilot.h"
+#include "trainer/key_frames.h"
 #include "trainer/library.h"
 #include "trainer/recorder.h"
 #include "trainer/report.h"
@@ -448,9 +449,13 @@ options:
   --target N             the active target, 0-based (default 0)
   --bind ADDR            --udp: address to listen on (default 127.0.0.1)
   --render               run the visual thread (synthetic fluoroscopy and 3D view, EGL
-                         headless, 30 Hz); the last frames go into the report
+                         headless, 30 Hz) during the session
   --frames DIR           --render: also write every rendered frame as PNG into DIR
   --no-render            no visual thread (the default)
+  --no-key-frames        no key frames in the report (by default the session is replayed
+                         after it ends and both views are rendered at its key moments:
+                         first wall contact, dangerous grade, force limit, suspected
+                         perforation, target reached, peak contact force, the end)
   --cache DIR            bake and contact cache: anatomy-*.bin, contact-*.bin (default
                          out/cache); --no-cache disables it
   --help                 this text
@@ -492,8 +497,13 @@ and DIR/report.html (one self-contained page: score breakdown, force, grade
 and insertion plots, the tip path over the vessel, events). The metrics and
 the score are recomputed from the recorded samples; the events are the stored
 ones (derived again from the samples when none were stored, e.g. for a session
-whose process was killed). The scenario's anatomy is loaded from the bake
-cache (baked when absent) for the vessel drawn under the tip path.
+whose process was killed). The scenario's Model is loaded from the bake and
+contact caches (built when absent) for the vessel drawn under the tip path and
+for the key frames: the session is replayed from its recorded inputs and the
+fluoroscopy and the 3D view are rendered at its key moments (first wall
+contact, dangerous grade, force limit, suspected perforation, target reached,
+peak contact force, the end), each replayed sample checked bit for bit against
+the recorded one. Without EGL the report has no key frames.
 
 options:
   --session ID           the session (default: the last one in DB)
@@ -501,6 +511,7 @@ options:
   --scenario FILE        the scenario file (default: the path stored with the session);
                          it must be the file the session ran (same digest)
   --cache DIR            bake cache (default out/cache); --no-cache disables it
+  --no-key-frames        no key frames (no replay, no rendering)
   --help                 this text
 
 exit codes: 0 written, 1 bad input, 2 usage.
@@ -593,6 +604,31 @@ std::string write_run_timing(const std::string& out_dir, const endo::trainer::Se
   return path;
 }
 
+// The report's key frames (trainer/key_frames.h): the session replayed from
+// its recorded inputs on sm and both views rendered at its key moments. No EGL
+// or a replay that is not the session's: no key frames, and a line saying why.
+std::vector<endo::trainer::KeyFrame> session_key_frames(const endo::trainer::ScenarioModel& sm,
+                                                        const std::vector<endo::trainer::Sample>& samples,
+                                                        std::size_t target, bool device_session) {
+  using namespace endo::trainer;
+  const std::vector<KeyMoment> moments = key_moments(samples, session_metric_params(sm, target));
+  if (moments.empty()) return {};
+  KeyFrameOptions ko;
+  if (sm.scenario.anatomy.kind != endo::anatomy::AnatomySourceKind::Surface)
+    ko.background_ct = [&sm] { return scenario_background_ct(sm.scenario.anatomy, 40.0); };
+  const auto t0 = std::chrono::steady_clock::now();
+  try {
+    std::vector<KeyFrame> frames = render_key_frames(sm, samples, target, !device_session, moments, ko);
+    std::fprintf(stderr, "key frames: %zu moments, %zu frames (replayed to %.3f s) in %.2f s\n", moments.size(),
+                 frames.size(), moments.back().time_s,
+                 std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    return frames;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "key frames: none (%s)\n", e.what());
+    return {};
+  }
+}
+
 int run_command(const std::vector<std::string>& args) {
   using namespace endo::trainer;
   std::string scenario_path, script_path, db_path = "out/sessions.sqlite", trainee, cache_dir = "out/cache";
@@ -603,6 +639,7 @@ int run_command(const std::vector<std::string>& args) {
   double max_time = 0.0;
   int target = 0;
   bool with_render = false;
+  bool with_key_frames = true;
   std::string frames_dir;
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
@@ -643,6 +680,8 @@ int run_command(const std::vector<std::string>& args) {
       frames_dir = value();
     } else if (a == "--no-render") {
       with_render = false;
+    } else if (a == "--no-key-frames") {
+      with_key_frames = false;
     } else if (a == "--cache") {
       cache_dir = value();
     } else if (a == "--no-cache") {
@@ -750,7 +789,6 @@ int run_command(const std::vector<std::string>& args) {
   std::fprintf(stderr, "session: %s, %s, recording to %s\n", session_mode_name(cfg.mode), cfg.input_detail.c_str(), db_path.c_str());
   const SessionResult r = run_session(sm, cfg);
   printer.done();
-  std::vector<KeyFrame> key_frames;
   std::optional<VisualStats> visual_stats;
   if (visual) {
     // Let the visual thread draw the last published state before stopping it.
@@ -758,15 +796,8 @@ int run_command(const std::vector<std::string>& args) {
     visual->stop();
     visual_stats = visual->stats();
     std::fprintf(stderr, "render: %s\n", visual_stats_text(*visual_stats).c_str());
-    for (VisualView view : {VisualView::Fluoro, VisualView::View3d}) {
-      const auto png = visual->latest_png(view);
-      if (!png) continue;
-      KeyFrame k;
-      k.time_s = r.sim_time_s;
-      k.caption = std::string(view == VisualView::Fluoro ? "fluoroscopy" : "3D view") + " at the end of the session";
-      k.png.assign(png->begin(), png->end());
-      key_frames.push_back(std::move(k));
-    }
+    publisher.reset();
+    visual.reset();  // its GL context and CT before the key frames' own
   }
 
   std::string how = r.message;
@@ -796,7 +827,7 @@ int run_command(const std::vector<std::string>& args) {
     ReportInput report = session_report_input(db, sm, r, cfg.target_index);
     report.centerline = &sm.bake.model->centerline;
     report.lumen = &sm.bake.model->lumen;
-    report.key_frames = std::move(key_frames);
+    if (with_key_frames) report.key_frames = session_key_frames(sm, report.samples, cfg.target_index, udp != nullptr);
     if (!report.note.empty()) std::printf("report: %s\n", report.note.c_str());
     std::vector<std::string> files = write_report(report, out_dir);
     files.push_back(write_run_timing(out_dir, r, cfg.mode, visual_stats ? &*visual_stats : nullptr));
@@ -816,6 +847,7 @@ int run_command(const std::vector<std::string>& args) {
 struct RecordedSessionArgs {
   std::string db_path, scenario_override, cache_dir = "out/cache", out_dir = "out/report";
   std::int64_t id = 0;
+  bool key_frames = true;  // `report` (out): --no-key-frames
 };
 
 std::optional<RecordedSessionArgs> parse_recorded_session_args(const std::vector<std::string>& args,
@@ -837,6 +869,8 @@ std::optional<RecordedSessionArgs> parse_recorded_session_args(const std::vector
       r.scenario_override = value();
     } else if (out && a == "--out") {
       r.out_dir = value();
+    } else if (out && a == "--no-key-frames") {
+      r.key_frames = false;
     } else if (cache && a == "--cache") {
       r.cache_dir = value();
     } else if (cache && a == "--no-cache") {
@@ -963,12 +997,15 @@ int report_command(const std::vector<std::string>& args) {
   if (report.events.empty()) report.events = detect_events(report.samples, mp);
   report.metrics = compute_metrics(report.samples, mp);
   report.score = score_session(report.metrics, scenario.rubric);
-  BakeOptions bo;
-  bo.cache_dir = cache_dir;
-  bo.progress = bake_progress_printer();
-  const BakeResult anatomy = bake_anatomy(scenario.anatomy, scenario.bake, bo);
-  report.centerline = &anatomy.model->centerline;
-  report.lumen = &anatomy.model->lumen;
+  ScenarioModelOptions mo;
+  mo.cache_dir = cache_dir;
+  mo.bake_progress = bake_progress_printer();
+  const ScenarioModel sm = build_scenario_model(scenario, mo);
+  report.centerline = &sm.bake.model->centerline;
+  report.lumen = &sm.bake.model->lumen;
+  if (parsed->key_frames)
+    report.key_frames = session_key_frames(sm, report.samples, static_cast<std::size_t>(std::max<std::int64_t>(0, info.target_index)),
+                                           info.input_source == "device");
   const std::vector<std::string> files = write_report(report, out_dir);
   std::printf("report of session %lld (%s, %s, %zu samples):\n", static_cast<long long>(info.id), info.scenario_id.c_str(),
               session_status_name(info.status), report.samples.size());

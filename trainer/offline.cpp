@@ -18,7 +18,7 @@ OfflineRun run_offline(const Model& model, State& state, Controller& controller,
     const Input in = controller.next(ctx, aux);
     last = step(model, state, in);
     run.samples.push_back(make_sample(model, state, last, in, aux, last.axial_force_N, sc));
-    if (options.on_sample) options.on_sample(run.samples.back(), state);
+    if (options.on_sample) options.on_sample(run.samples.back(), state, last);
   }
   run.last = last;
   run.steps = static_cast<std::int64_t>(run.samples.size());

@@ -22,8 +22,9 @@ struct OfflineOptions {
   double max_time_s = 600.0;        // stop after this much simulated time
   bool stop_when_finished = true;   // stop when controller.finished()
   SampleContext sample;             // target for target_distance
-  // Called after every step with its sample (e.g. a progress bar or a writer).
-  std::function<void(const Sample&, const State&)> on_sample;
+  // Called after every step with its sample, the state after it and its output
+  // (e.g. a progress bar, a writer, a renderer).
+  std::function<void(const Sample&, const State&, const Output&)> on_sample;
 };
 
 struct OfflineRun {

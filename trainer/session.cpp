@@ -34,15 +34,6 @@ std::int64_t steps_for(double max_time_s, double dt) {
   return static_cast<std::int64_t>(std::floor(max_time_s / dt + 1e-9));
 }
 
-SampleContext sample_context(const ScenarioModel& sm, std::size_t target_index) {
-  SampleContext sc;
-  if (target_index < sm.scenario.targets.size()) {
-    sc.target = sm.scenario.targets[target_index].point;
-    sc.has_target = true;
-  }
-  return sc;
-}
-
 // What the haptic thread shares with the session thread about how it ended.
 struct HapticEnd {
   std::atomic<bool> done{false};
@@ -231,8 +222,18 @@ std::string fmt(const char* format, double a, double b = 0.0) {
 
 bool same_bits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
 
-// The first field where two samples differ (bit patterns), "" when none.
-std::string first_difference(const Sample& rec, const Sample& rep) {
+}  // namespace
+
+SampleContext sample_context(const ScenarioModel& sm, std::size_t target_index) {
+  SampleContext sc;
+  if (target_index < sm.scenario.targets.size()) {
+    sc.target = sm.scenario.targets[target_index].point;
+    sc.has_target = true;
+  }
+  return sc;
+}
+
+std::string sample_difference(const Sample& rec, const Sample& rep) {
   const struct {
     const char* name;
     double a, b;
@@ -260,7 +261,6 @@ std::string first_difference(const Sample& rec, const Sample& rep) {
   return "";
 }
 
-}  // namespace
 
 // ---------------------------------------------------------------------------
 
@@ -311,8 +311,10 @@ struct VisualPublisher::Extras {
 VisualPublisher::VisualPublisher(VisualThread& visual, const ScenarioModel& sm, std::size_t target_index,
                                  std::uint32_t every)
     : visual_(visual), every_(std::max<std::uint32_t>(every, 1)), dt_(sm.model->params.dt),
-      extras_(std::make_shared<Extras>()) {
-  SnapshotExtras& e = extras_->value;
+      extras_(std::make_shared<Extras>(Extras{session_snapshot_extras(sm, target_index)})) {}
+
+SnapshotExtras session_snapshot_extras(const ScenarioModel& sm, std::size_t target_index) {
+  SnapshotExtras e;
   e.carm.primary_rad = sm.scenario.imaging.primary_angle;
   e.carm.secondary_rad = sm.scenario.imaging.secondary_angle;
   const auto& lumen = sm.model->anatomy->lumen;
@@ -328,6 +330,7 @@ VisualPublisher::VisualPublisher(VisualThread& visual, const ScenarioModel& sm, 
     e.target = sm.scenario.targets[target_index].point;
     e.target_radius_m = sm.scenario.targets[target_index].success_radius;
   }
+  return e;
 }
 
 void VisualPublisher::publish(const StepView& view) noexcept {
@@ -725,7 +728,7 @@ ReplayCheck replay_recorded(const ScenarioModel& sm, const SessionInfo& session,
   oo.sample = sample_context(sm, target);
   if (progress) {
     oo.on_sample = [&progress, done = std::int64_t{0}, total = static_cast<std::int64_t>(recorded.size())](
-                       const Sample&, const State&) mutable {
+                       const Sample&, const State&, const Output&) mutable {
       if (++done % 1000 == 0) progress(done, total);
     };
   }
@@ -744,7 +747,7 @@ ReplayCheck replay_recorded(const ScenarioModel& sm, const SessionInfo& session,
     ++check.mismatched_samples;
     if (check.first_mismatch < 0) {
       check.first_mismatch = static_cast<std::int64_t>(i);
-      check.mismatch_detail = first_difference(recorded[i], rep);
+      check.mismatch_detail = sample_difference(recorded[i], rep);
     }
   }
   if (session.has_final_digest) {

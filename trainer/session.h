@@ -69,6 +69,7 @@
 #include "trainer/metrics.h"
 #include "trainer/recorder.h"
 #include "trainer/report.h"
+#include "trainer/sampling.h"
 #include "trainer/scenario_model.h"
 #include "trainer/scoring.h"
 
@@ -141,7 +142,14 @@ class SnapshotPublisher {
   virtual void publish(const StepView& view) noexcept = 0;
 };
 
-class VisualThread;  // trainer/visual.h
+class VisualThread;    // trainer/visual.h
+struct SnapshotExtras;  // trainer/snapshot.h
+
+// The snapshot extras a session starts with: the C-arm at the scenario's
+// imaging angles, centred on the lumen's bounding box, and the active target
+// (none when target_index is past the scenario's targets). Fluoroscopy time
+// and contrast start at 0 / off.
+SnapshotExtras session_snapshot_extras(const ScenarioModel& sm, std::size_t target_index);
 
 // The visual thread's publisher (trainer/visual.h, trainer/snapshot.h): every
 // `every` steps it fills the VisualThread's snapshot slot from the live state
@@ -293,6 +301,15 @@ struct ReplayCheck {
            (!metrics_checked || metrics_match);
   }
 };
+
+// The sample context of a session on sm with this active target (none when
+// target_index is past the scenario's targets): what make_sample measures
+// target_distance to.
+SampleContext sample_context(const ScenarioModel& sm, std::size_t target_index);
+
+// The first field where two samples differ bit for bit, as "name: recorded
+// …, replayed …" ("" when they are identical).
+std::string sample_difference(const Sample& recorded, const Sample& replayed);
 
 // Throws InputError when the scenario file is not the one the session ran
 // (FNV-1a digest differs) or has another id.

@@ -58,7 +58,7 @@ const PilotRun& full_pilot_run() {
     Autopilot pilot(*sm.model, sm.scenario);
     PilotRun out;
     OfflineOptions o = options_for(sm, 120.0);
-    o.on_sample = [&](const Sample& s, const State& state) {
+    o.on_sample = [&](const Sample& s, const State& state, const Output&) {
       out.max_sigma = std::max(out.max_sigma, project_on_path(pilot.plan(), state.rod.x.back()).sigma);
       out.min_target_distance = std::min(out.min_target_distance, s.target_distance);
     };

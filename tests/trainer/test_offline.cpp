@@ -117,7 +117,7 @@ TEST(RunOffline, StopsAtTheLimitOrWhenFinishedAndIsDeterministic) {
   opt.sample.has_target = true;
   opt.sample.target = m.anatomy->entry_point;
   int seen = 0;
-  opt.on_sample = [&](const Sample&, const State&) { ++seen; };
+  opt.on_sample = [&](const Sample&, const State&, const Output&) { ++seen; };
   RampController slow(0.02, 0.5, 10.0);
   State s1 = make_state(m);
   const OfflineRun r1 = run_offline(m, s1, slow, opt);

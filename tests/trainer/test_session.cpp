@@ -33,6 +33,7 @@ namespace {
 
 using namespace endo;
 using namespace endo::trainer;
+using session_testing::small_scenario_model;
 
 class TempDir {
  public:
@@ -47,43 +48,6 @@ class TempDir {
  private:
   std::filesystem::path path_;
 };
-
-// The small renal phantom model (tests/step/step_fixtures.h) as a ScenarioModel
-// with a hand-written scenario: one target (the phantom's first named target),
-// a rubric with a required and a failing item.
-const ScenarioModel& small_scenario_model() {
-  static const ScenarioModel sm = [] {
-    ScenarioModel m;
-    m.model = std::shared_ptr<const Model>(&session_testing::renal_model(), [](const Model*) {});
-    Scenario& s = m.scenario;
-    s.path = "tests/small_renal.yaml";
-    s.id = "small_renal_test";
-    s.digest = 0x0123456789abcdefull;
-    s.limits.time = 20.0;
-    s.limits.max_force = 1.0;
-    s.limits.perforation_force = 2.0;
-    s.limits.perforation_dwell = 0.1;
-    const auto& targets = session_testing::renal_anatomy()->targets;
-    if (!targets.empty()) {
-      ScenarioTarget t;
-      t.name = targets.front().first;
-      t.point = targets.front().second;
-      t.success_radius = 5e-3;
-      s.targets.push_back(t);
-    }
-    RubricItem fluoro;
-    fluoro.metric = "fluoroscopy_time_s";
-    fluoro.threshold = 60.0;
-    fluoro.required = true;
-    RubricItem contrast;
-    contrast.metric = "contrast_ml";
-    contrast.threshold = 1e-6;  // 1 ml: the script injects 2 ml
-    contrast.zero_score_at = 3e-6;
-    s.rubric.items = {fluoro, contrast};
-    return m;
-  }();
-  return sm;
-}
 
 // 25 mm/s insertion with a rotation sweep; fluoroscopy on over [0.5, 3) s,
 // contrast over [2, 2.5) s (buttons: bit 0 pedal, bit 1 injector).

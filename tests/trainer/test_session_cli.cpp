@@ -185,18 +185,24 @@ TEST_F(SessionCli, RunReplayScoreAndTheirExitCodes) {
   EXPECT_NE(changed.err.find("changed since it was recorded"), std::string::npos) << changed.err;
 }
 
-TEST_F(SessionCli, RenderPutsTheLastFramesIntoTheReport) {
+TEST_F(SessionCli, RenderWritesEveryFrameAndTheReportHasKeyFrames) {
   const Outcome r = endotrainer({"run", "scenarios/small.yaml", "--script", "push.txt", "--db", "render.sqlite", "--cache",
                                  "cache", "--out", "report3", "--render", "--frames", "frames", "--max-time-s", "1"});
   ASSERT_EQ(r.code, 3) << r.out << r.err;
   const std::string html = slurp(kWork / "report3" / "report.html");
   if (r.err.find("render: visual thread on") != std::string::npos) {
-    // The final fluoroscopy and 3D frames are the report's key frames, and
-    // every rendered frame is a numbered PNG.
+    // The report's key frames (the session replayed and both views drawn at
+    // each key moment, the last one its end), and every frame the visual
+    // thread rendered as a numbered PNG.
     std::size_t pngs = 0;
     for (std::size_t at = html.find("data:image/png"); at != std::string::npos; at = html.find("data:image/png", at + 1)) ++pngs;
-    EXPECT_EQ(pngs, 2u);
-    EXPECT_NE(html.find("fluoroscopy at the end of the session"), std::string::npos);
+    EXPECT_GE(pngs, 2u);
+    EXPECT_EQ(pngs % 2, 0u);
+    EXPECT_NE(r.err.find("key frames: " + std::to_string(pngs / 2) + " moments, " + std::to_string(pngs) + " frames"),
+              std::string::npos) << r.err;
+    EXPECT_NE(html.find("fluoroscopy: "), std::string::npos);
+    EXPECT_NE(html.find("3D view: "), std::string::npos);
+    EXPECT_NE(html.find("end of the session</figcaption>"), std::string::npos);  // the last moment (maybe merged)
     EXPECT_TRUE(fs::exists(kWork / "frames" / "fluoro_000001.png"));
     EXPECT_TRUE(fs::exists(kWork / "frames" / "view3d_000001.png"));
     // run_timing.json counts the frames the visual thread rendered: one PNG per view each.

@@ -16,6 +16,7 @@
 
 #include "../step/step_fixtures.h"
 #include "engine/anatomy/bake.h"
+#include "trainer/scenario_model.h"
 
 namespace endo::session_testing {
 
@@ -47,6 +48,44 @@ inline const Model& renal_model() {
     return make_model(renal_anatomy(), step_testing::test_wire(), mp);
   }();
   return model;
+}
+
+// The small renal phantom model (tests/step/step_fixtures.h) as a ScenarioModel
+// with a hand-written scenario: one target (the phantom's first named target),
+// a rubric with a required and a failing item.
+inline const trainer::ScenarioModel& small_scenario_model() {
+  using namespace trainer;
+  static const ScenarioModel sm = [] {
+    ScenarioModel m;
+    m.model = std::shared_ptr<const Model>(&renal_model(), [](const Model*) {});
+    Scenario& s = m.scenario;
+    s.path = "tests/small_renal.yaml";
+    s.id = "small_renal_test";
+    s.digest = 0x0123456789abcdefull;
+    s.limits.time = 20.0;
+    s.limits.max_force = 1.0;
+    s.limits.perforation_force = 2.0;
+    s.limits.perforation_dwell = 0.1;
+    const auto& targets = renal_anatomy()->targets;
+    if (!targets.empty()) {
+      ScenarioTarget t;
+      t.name = targets.front().first;
+      t.point = targets.front().second;
+      t.success_radius = 5e-3;
+      s.targets.push_back(t);
+    }
+    RubricItem fluoro;
+    fluoro.metric = "fluoroscopy_time_s";
+    fluoro.threshold = 60.0;
+    fluoro.required = true;
+    RubricItem contrast;
+    contrast.metric = "contrast_ml";
+    contrast.threshold = 1e-6;  // 1 ml: the script injects 2 ml
+    contrast.zero_score_at = 3e-6;
+    s.rubric.items = {fluoro, contrast};
+    return m;
+  }();
+  return sm;
 }
 
 }  // namespace endo::session_testing
