@@ -120,6 +120,7 @@ std::vector<KeyFrame> render_key_frames(const ScenarioModel& sm, const std::vect
     if (replayed.fluoroscopy_on) extras.fluoro_time_s += dt;
     extras.contrast_on = replayed.contrast_flow > 0.0;
     const std::int64_t i = n++;
+    if (options.progress && (i + 1) % 1000 == 0) options.progress(i + 1, moments.back().sample + 1);
     if (next >= moments.size() || i != moments[next].sample) return;
     const KeyMoment& m = moments[next++];
     Sample rep = replayed;

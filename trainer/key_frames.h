@@ -60,6 +60,8 @@ struct KeyFrameOptions {
   // The fluoroscopy's CT background (HU, lumen blood-filled; e.g.
   // scenario_background_ct). Empty: no background.
   std::function<anatomy::Volume()> background_ct;
+  // Optional: called every 1000 replayed steps with (steps, steps to the last moment).
+  std::function<void(std::int64_t, std::int64_t)> progress;
 };
 
 // Replays `recorded` (a session of sm's scenario, `target_index` its active

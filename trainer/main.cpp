@@ -604,6 +604,24 @@ std::string write_run_timing(const std::string& out_dir, const endo::trainer::Se
   return path;
 }
 
+// Progress of a replay (called every 1000 steps with done and total): a bar on
+// a terminal, else a line every 5 s.
+std::function<void(std::int64_t, std::int64_t)> replay_progress_printer(const std::string& label) {
+  return [label, t0 = std::chrono::steady_clock::now(), tty = stderr_is_tty(), next_line = 5.0](
+             std::int64_t done, std::int64_t total) mutable {
+    const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const double f = total > 0 ? static_cast<double>(done) / static_cast<double>(total) : 1.0;
+    if (tty) {
+      std::fprintf(stderr, "\r\033[K%s %s %lld / %lld steps", label.c_str(), bar(f).c_str(), static_cast<long long>(done),
+                   static_cast<long long>(total));
+      if (done + 1000 > total) std::fputc('\n', stderr);
+    } else if (elapsed >= next_line) {
+      std::fprintf(stderr, "%s: %lld / %lld steps\n", label.c_str(), static_cast<long long>(done), static_cast<long long>(total));
+      next_line = elapsed + 5.0;
+    }
+  };
+}
+
 // The report's key frames (trainer/key_frames.h): the session replayed from
 // its recorded inputs on sm and both views rendered at its key moments. No EGL
 // or a replay that is not the session's: no key frames, and a line saying why.
@@ -614,6 +632,7 @@ std::vector<endo::trainer::KeyFrame> session_key_frames(const endo::trainer::Sce
   const std::vector<KeyMoment> moments = key_moments(samples, session_metric_params(sm, target));
   if (moments.empty()) return {};
   KeyFrameOptions ko;
+  ko.progress = replay_progress_printer("key frames: replay");
   if (sm.scenario.anatomy.kind != endo::anatomy::AnatomySourceKind::Surface)
     ko.background_ct = [&sm] { return scenario_background_ct(sm.scenario.anatomy, 40.0); };
   const auto t0 = std::chrono::steady_clock::now();
@@ -909,20 +928,7 @@ int replay_command(const std::vector<std::string>& args) {
   std::fprintf(stderr, "replay: session %lld, %zu samples (%s, %s)\n", static_cast<long long>(info.id), recorded.size(),
                info.input_source.c_str(), session_status_name(info.status));
   const auto t0 = std::chrono::steady_clock::now();
-  const bool tty = stderr_is_tty();
-  double next_line = 5.0;
-  const ReplayCheck c = replay_recorded(sm, info, recorded, stored_metrics, [&](std::int64_t done, std::int64_t total) {
-    const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const double f = total > 0 ? static_cast<double>(done) / static_cast<double>(total) : 1.0;
-    if (tty) {
-      std::fprintf(stderr, "\r\033[Kreplay %s %lld / %lld steps", bar(f).c_str(), static_cast<long long>(done),
-                   static_cast<long long>(total));
-      if (done + 1000 > total) std::fputc('\n', stderr);
-    } else if (elapsed >= next_line) {
-      std::fprintf(stderr, "replay: %lld / %lld steps\n", static_cast<long long>(done), static_cast<long long>(total));
-      next_line = elapsed + 5.0;
-    }
-  });
+  const ReplayCheck c = replay_recorded(sm, info, recorded, stored_metrics, replay_progress_printer("replay"));
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
   std::printf("replay of session %lld (%s, %s): %lld recorded, %lld replayed samples in %.2f s\n",
