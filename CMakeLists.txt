@@ -21,6 +21,11 @@ find_package(SQLite3 REQUIRED)
 # Headless rendering: EGL through GLVND (surfaceless Mesa / llvmpipe), PNG frames.
 find_package(OpenGL REQUIRED COMPONENTS OpenGL EGL)
 find_package(PNG REQUIRED)
+# Live view (trainer/live_view.h): JPEG frames (libjpeg-turbo's libjpeg API) and
+# HTTP (libmicrohttpd, which ships a pkg-config file and no CMake config).
+find_package(JPEG REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(MICROHTTPD REQUIRED IMPORTED_TARGET libmicrohttpd)
 
 # SuiteSparse 5.12 ships no CMake config (REFERENCES.md): find CHOLMOD by hand.
 find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)

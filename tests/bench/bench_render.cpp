@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "engine/file_util.h"
+#include "engine/render/jpeg.h"
 #include "engine/render/render.h"
 #include "tests/render/render_fixtures.h"
 
@@ -232,6 +233,30 @@ void BM_EncodePng1024x768(benchmark::State& state) {
   state.counters["bytes"] = static_cast<double>(encode_png(f).size());
 }
 
+// The live view's encoding choice (trainer/live_view.h): one 640 × 480 frame
+// (the size `endotrainer run --render` renders) of view range(0) (0 fluoroscopy,
+// 1 3D) as PNG (range(1) = 0, encode_png) or JPEG at quality range(1) (4:2:0,
+// islow DCT). CPU time per frame: one thread, nothing else runs.
+void BM_Encode640x480(benchmark::State& state) {
+  World& w = world();
+  RenderSnapshot s = w.snapshot;
+  s.carm.pixels_u = 640;
+  s.carm.pixels_v = 480;
+  OrbitCamera cam = w.camera;
+  cam.width = 640;
+  cam.height = 480;
+  const Frame f = state.range(0) == 0 ? w.renderer->render_fluoro(s, FluoroSettings{}) : w.renderer->render_3d(s, cam, View3dSettings{});
+  JpegParams jp;
+  jp.quality = static_cast<int>(state.range(1));
+  auto encode = [&] { return state.range(1) == 0 ? encode_png(f) : encode_jpeg(f, jp); };
+  for (auto _ : state) {
+    auto bytes = encode();
+    benchmark::DoNotOptimize(bytes.data());
+  }
+  state.counters["bytes"] = static_cast<double>(encode().size());
+  state.SetLabel(std::string(state.range(0) == 0 ? "fluoro " : "3d ") + (state.range(1) == 0 ? "png" : "jpeg"));
+}
+
 // Once per C-arm angle: the CPU ray march of the CT background at 1024 × 768.
 void BM_FluoroBackground1024x768(benchmark::State& state) {
   World& w = world();
@@ -250,6 +275,7 @@ void BM_FluoroBackground1024x768(benchmark::State& state) {
 BENCHMARK(BM_Fluoroscopy1024x768)->Args({1, 1})->Args({1, 0})->Args({0, 1})->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
 BENCHMARK(BM_View3d1024x768)->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
 BENCHMARK(BM_EncodePng1024x768)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Encode640x480)->ArgsProduct({{0, 1}, {0, 70, 80, 90}})->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_FluoroBackground1024x768)->Unit(benchmark::kMillisecond)->Iterations(2);
 
 }  // namespace
