@@ -140,6 +140,11 @@ std::shared_ptr<const render::Frame> VisualThread::latest_frame(VisualView view)
   return latest_[static_cast<int>(view)];
 }
 
+VisualLatest VisualThread::latest(VisualView view) const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return latest_info_[static_cast<int>(view)];
+}
+
 std::shared_ptr<const std::vector<std::uint8_t>> VisualThread::latest_png(VisualView view) const {
   const int v = static_cast<int>(view);
   std::shared_ptr<const render::Frame> frame;
@@ -337,7 +342,17 @@ void VisualThread::render_tick(bool fresh) {
     {
       std::lock_guard<std::mutex> lock(mutex_);  // the count and the frame it counts change together
       if (with_background) ++stats_.fluoro_frames_with_background;
-      if (params_.keep_latest) latest_[static_cast<int>(view)] = std::move(frame);
+      if (params_.keep_latest) {
+        VisualLatest& info = latest_info_[static_cast<int>(view)];
+        info.frame = frame;
+        ++info.sequence;
+        info.time_s = local_.time_s;
+        info.feedback_force_n = local_.feedback_force_n;
+        info.tip_grade = local_.tip_grade;
+        info.fluoro_time_s = local_.fluoro_time_s;
+        info.contrast_on = local_.contrast_on;
+        latest_[static_cast<int>(view)] = std::move(frame);
+      }
     }
   }
   key_frames_.clear();

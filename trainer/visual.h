@@ -147,6 +147,18 @@ std::string visual_stats_text(const VisualStats& stats);
 // fluoro_frames_with_background, background_ct (loaded / seconds / error).
 std::string visual_stats_json(const VisualStats& stats);
 
+// A view's latest frame, its number, and the numbers of the snapshot it shows
+// (for a live display: trainer/live_view.h).
+struct VisualLatest {
+  std::shared_ptr<const render::Frame> frame;  // nullptr before the view's first frame
+  std::uint64_t sequence = 0;                  // the view's frames kept so far (1: its first)
+  double time_s = 0.0;                         // RenderSnapshot::time_s (simulated)
+  double feedback_force_n = 0.0;               // RenderSnapshot::feedback_force_n
+  anatomy::Grade tip_grade = anatomy::Grade::Safe;
+  double fluoro_time_s = 0.0;
+  bool contrast_on = false;
+};
+
 class VisualThread {
  public:
   // `prototype` sizes the triple buffer's three slots (prepare_render_snapshot).
@@ -176,6 +188,9 @@ class VisualThread {
 
   // Any thread. nullptr before the view's first frame (or with keep_latest off).
   std::shared_ptr<const render::Frame> latest_frame(VisualView view) const;
+  // The same frame with its sequence number and snapshot numbers (sequence 0
+  // and no frame before the first).
+  VisualLatest latest(VisualView view) const;
   // The latest frame as PNG, encoded in the calling thread the first time it is
   // asked for (later calls for the same frame return the same bytes).
   std::shared_ptr<const std::vector<std::uint8_t>> latest_png(VisualView view) const;
@@ -213,6 +228,7 @@ class VisualThread {
   std::string error_;
   std::string gl_renderer_;
   std::shared_ptr<const render::Frame> latest_[2];
+  VisualLatest latest_info_[2];  // latest_[v] with its sequence and numbers
   mutable std::shared_ptr<const render::Frame> encoded_frame_[2];          // latest_png's cache:
   mutable std::shared_ptr<const std::vector<std::uint8_t>> encoded_png_[2];  // the frame and its PNG
   VisualStats stats_;

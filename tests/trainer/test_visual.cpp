@@ -88,6 +88,11 @@ TEST(VisualThread, FramesAreTheRenderersFramesOfThePublishedSnapshot) {
   ASSERT_TRUE(v.start()) << v.error();
   EXPECT_NE(v.gl_renderer(), "");
   EXPECT_EQ(v.latest_png(VisualView::Fluoro), nullptr);
+  EXPECT_EQ(v.latest(VisualView::Fluoro).sequence, 0u);
+  w.snapshot.time_s = 2.5;
+  w.snapshot.feedback_force_n = -0.75;
+  w.snapshot.tip_grade = anatomy::Grade::Warning;
+  w.snapshot.fluoro_time_s = 12.0;
   v.write_snapshot() = w.snapshot;
   v.publish();
   ASSERT_TRUE(wait_for([&] { return v.stats().frames_rendered >= 1; })) << v.stats().last_error;
@@ -98,6 +103,17 @@ TEST(VisualThread, FramesAreTheRenderersFramesOfThePublishedSnapshot) {
   const auto view = v.latest_png(VisualView::View3d);
   ASSERT_NE(fluoro, nullptr);
   ASSERT_NE(view, nullptr);
+  // latest(): the view's frames counted (one per rendered tick, ≥ the 2 above),
+  // with the numbers of the snapshot they show.
+  const VisualLatest info = v.latest(VisualView::Fluoro);
+  ASSERT_NE(info.frame, nullptr);
+  EXPECT_GE(info.sequence, 2u);
+  EXPECT_EQ(info.time_s, 2.5);
+  EXPECT_EQ(info.feedback_force_n, -0.75);
+  EXPECT_EQ(info.tip_grade, anatomy::Grade::Warning);
+  EXPECT_EQ(info.fluoro_time_s, 12.0);
+  EXPECT_TRUE(info.contrast_on);
+  EXPECT_GE(v.latest(VisualView::View3d).sequence, 2u);
   // The same frames from a renderer of our own.
   render::Renderer r(w.scene);
   render::RenderSnapshot s = w.snapshot;
