@@ -3,7 +3,7 @@ file(GLOB ENDO_TRAINER_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.c
 list(FILTER ENDO_TRAINER_SOURCES EXCLUDE REGEX ".*/main\\.cpp$")
 if(ENDO_TRAINER_SOURCES)
   add_library(endo_trainer STATIC ${ENDO_TRAINER_SOURCES})
-  target_link_libraries(endo_trainer PUBLIC endo_engine SQLite::SQLite3 PRIVATE endo_warnings)
+  target_link_libraries(endo_trainer PUBLIC endo_engine SQLite::SQLite3 PRIVATE PkgConfig::MICROHTTPD endo_warnings)
   foreach(lib endo_render endo_haptics)
     if(TARGET ${lib})
       target_link_libraries(endo_trainer PUBLIC ${lib})

@@ -37,6 +37,7 @@
 #include "haptics/udp_device.h"
 #include "trainer/autopilot.h"
 #include "trainer/key_frames.h"
+#include "trainer/live_view.h"
 #include "trainer/library.h"
 #include "trainer/recorder.h"
 #include "trainer/report.h"
@@ -451,6 +452,12 @@ options:
   --render               run the visual thread (synthetic fluoroscopy and 3D view, EGL
                          headless, 30 Hz) during the session
   --frames DIR           --render: also write every rendered frame as PNG into DIR
+  --serve PORT           --render: show both views live over HTTP on PORT (0: any free
+                         port; the URL is printed): http://ADDR:PORT/ is a page with the
+                         two views and the live numbers; /fluoro.mjpg, /view3d.mjpg
+                         are MJPEG streams, /fluoro.jpg, /view3d.jpg the latest frames
+  --serve-bind ADDR      --serve: address to listen on (default 127.0.0.1; 0.0.0.0 for
+                         every interface: anyone who can reach it sees the session)
   --no-render            no visual thread (the default)
   --no-key-frames        no key frames in the report (by default the session is replayed
                          after it ends and both views are rendered at its key moments:
@@ -660,6 +667,8 @@ int run_command(const std::vector<std::string>& args) {
   bool with_render = false;
   bool with_key_frames = true;
   std::string frames_dir;
+  int serve_port = -1;
+  std::optional<std::string> serve_bind;
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     auto value = [&]() -> const std::string& {
@@ -697,6 +706,19 @@ int run_command(const std::vector<std::string>& args) {
       with_render = true;
     } else if (a == "--frames") {
       frames_dir = value();
+    } else if (a == "--serve") {
+      try {
+        serve_port = parse_live_view_port(a, value());
+      } catch (const InputError& e) {
+        throw UsageError(e.what());
+      }
+    } else if (a == "--serve-bind") {
+      serve_bind = value();
+      try {
+        check_live_view_address(a, *serve_bind);
+      } catch (const InputError& e) {
+        throw UsageError(e.what());
+      }
     } else if (a == "--no-render") {
       with_render = false;
     } else if (a == "--no-key-frames") {
@@ -718,6 +740,8 @@ int run_command(const std::vector<std::string>& args) {
     throw UsageError("run: give exactly one input: --autopilot, --script FILE or --udp PORT");
   if (udp_port >= 0 && realtime == false) throw UsageError("run: --udp is a live device: it runs in real time (drop --fast)");
   if (!frames_dir.empty() && !with_render) throw UsageError("run: --frames needs --render");
+  if (serve_port >= 0 && !with_render) throw UsageError("run: --serve needs --render (it shows the rendered views)");
+  if (serve_bind && serve_port < 0) throw UsageError("run: --serve-bind needs --serve PORT");
   const bool rt = realtime.value_or(udp_port >= 0);
 
   const Scenario scenario = load_scenario(scenario_path);
@@ -771,6 +795,8 @@ int run_command(const std::vector<std::string>& args) {
   // at its own rate; no EGL means no video, not a failed session.
   std::unique_ptr<VisualThread> visual;
   std::unique_ptr<VisualPublisher> publisher;
+  std::unique_ptr<VisualFrameSource> live_source;  // --serve: the live view of the visual thread's frames
+  std::unique_ptr<LiveViewServer> live_view;
   if (with_render) {
     if (!frames_dir.empty()) std::filesystem::create_directories(frames_dir);
     endo::render::RenderSnapshot prototype;
@@ -797,8 +823,19 @@ int run_command(const std::vector<std::string>& args) {
       publisher = std::make_unique<VisualPublisher>(*visual, sm, static_cast<std::size_t>(target));
       cfg.publisher = publisher.get();
       std::fprintf(stderr, "render: visual thread on %s\n", visual->gl_renderer().c_str());
+      if (serve_port >= 0) {
+        live_source = std::make_unique<VisualFrameSource>(*visual);
+        LiveViewParams lp;
+        lp.bind_address = serve_bind.value_or("127.0.0.1");
+        lp.port = serve_port;
+        live_view = std::make_unique<LiveViewServer>(*live_source, lp);
+        live_view->start();
+        std::fprintf(stderr, "live view: %s (MJPEG: %sfluoro.mjpg, %sview3d.mjpg)\n", live_view->url().c_str(),
+                     live_view->url().c_str(), live_view->url().c_str());
+      }
     } else {
-      std::fprintf(stderr, "render: no visual thread (%s); the session runs without video\n", visual->error().c_str());
+      std::fprintf(stderr, "render: no visual thread (%s); the session runs without video%s\n", visual->error().c_str(),
+                   serve_port >= 0 ? " and without the live view" : "");
       visual.reset();
     }
   }
@@ -812,6 +849,12 @@ int run_command(const std::vector<std::string>& args) {
   if (visual) {
     // Let the visual thread draw the last published state before stopping it.
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    if (live_view) {
+      live_view->stop();  // ends its streams and closes their connections
+      std::fprintf(stderr, "live view: %s\n", live_view_stats_text(live_view->stats()).c_str());
+    }
+    live_view.reset();
+    live_source.reset();
     visual->stop();
     visual_stats = visual->stats();
     std::fprintf(stderr, "render: %s\n", visual_stats_text(*visual_stats).c_str());
