@@ -731,9 +731,9 @@ int run_command(const std::vector<std::string>& args) {
       };
     const auto scene_t0 = std::chrono::steady_clock::now();
     auto scene = std::make_shared<const endo::render::Scene>(make_model_scene(*sm.model));
-    std::fprintf(stderr, "render: scene built in %.2f s (3D level of detail: %zu facets)\n",
+    std::fprintf(stderr, "render: scene built in %.2f s (3D levels of detail: %zu and %zu facets)\n",
                  std::chrono::duration<double>(std::chrono::steady_clock::now() - scene_t0).count(),
-                 scene->lumen_lod.facets.size());
+                 scene->lumen_lod.facets.size(), scene->lumen_lod_far.facets.size());
     visual = std::make_unique<VisualThread>(std::move(scene), prototype, vp);
     if (visual->start()) {
       publisher = std::make_unique<VisualPublisher>(*visual, sm, static_cast<std::size_t>(target));

@@ -55,13 +55,17 @@
 // 3D view: opaque wire tube (nodes coloured by their grade, seed 0 eq. 4 via
 // the scene's CenterlineLookup), contact points as spheres with force arrows,
 // the target sphere, then the lumen semi-transparent (back faces, then front
-// faces, no depth write); orbit camera. Level of detail: from afar the lumen
-// is drawn from Scene::lumen_lod (vertex clustering, ~1/3 of the facets) when
-// its measured geometric error spans ≤ View3dSettings::lod_max_error_px at
-// the lumen's nearest depth (that of its bounding sphere: the orbit distance
-// minus the sphere's radius when the camera orbits its centre); each coarse vertex takes the dent, deformed normal and
-// grade colour of its nearest lumen vertex, so the halo and the dent show on
-// it too (to the cluster size, ~1.75 mean edges). Lighting is evaluated per vertex
+// faces, no depth write); orbit camera. Levels of detail: from afar the lumen
+// is drawn from the coarsest of Scene::lumen_lod (vertex clustering in cubes
+// of 1.75 mean edges, ~1/3 of the facets) and Scene::lumen_lod_far (2.5 mean
+// edges, ~1/6) whose measured geometric error spans
+// ≤ View3dSettings::lod_max_error_px at the lumen's nearest depth (that of its
+// bounding sphere: the orbit distance minus the sphere's radius when the
+// camera orbits its centre); each coarse vertex takes the dent, deformed normal
+// and grade colour of its nearest lumen vertex, so the halo and the dent show
+// on it too (to the cluster size). The session's 640 × 480 view of the renal
+// lumen from 0.4 m gets the far level (0.37 mm → 0.88 px): the 3D view costs
+// per facet (two passes of ~2-pixel triangles on llvmpipe), not per pixel. Lighting is evaluated per vertex
 // (two-sided Lambert + Blinn–Phong headlight). The deformed wall: each
 // snapshot's displacements (duplicates summed) move their vertices, and the
 // angle-weighted normals of the displaced vertices and their 1-ring are
@@ -190,6 +194,11 @@ struct Scene {
   // kLodMinFacets facets.
   anatomy::TriangleMesh lumen_lod;
   double lumen_lod_error_m = 0.0;
+  // A coarser level for farther cameras or smaller images: cubes of
+  // kLodFarCellEdges mean edges (about a sixth of the facets), its error
+  // measured the same way; empty with lumen_lod.
+  anatomy::TriangleMesh lumen_lod_far;
+  double lumen_lod_far_error_m = 0.0;
   anatomy::Volume ct;                   // HU with the lumen set to blood; may be empty
   anatomy::GradingWeights weights;
   std::shared_ptr<const anatomy::CenterlineLookup> lookup;  // nullptr: no grading colours
@@ -197,6 +206,7 @@ struct Scene {
 
 inline constexpr std::size_t kLodMinFacets = 20000;
 inline constexpr double kLodCellEdges = 1.75;
+inline constexpr double kLodFarCellEdges = 2.5;
 
 // The CT with the voxels of `lumen_mask` (same size, or empty: none) set to
 // `blood_hu`, for the fluoroscopy background. Throws endo::InputError for a
@@ -265,9 +275,9 @@ struct View3dSettings {
   double force_arrow_m_per_n = 0.02;
   double contact_radius_m = 1.0e-3;
   double grade_halo_m = 4.0e-3;     // wall vertices within r_p + this of a wire node show its grade
-  // Level of detail: the lumen is drawn from Scene::lumen_lod when its
-  // geometric error, seen at the orbit distance, spans at most this many pixels
-  // (0: always the full lumen).
+  // Level of detail: the lumen is drawn from the coarsest level of detail
+  // whose geometric error, seen at the lumen's nearest depth, spans at most
+  // this many pixels (0: always the full lumen).
   double lod_max_error_px = 1.0;
   bool hud = true;
   int hud_scale = 0;
@@ -303,8 +313,10 @@ class Renderer {
   // background_async the current one shows until it is ready). Throws
   // InputError for a null or inconsistent volume.
   void set_ct(std::shared_ptr<const anatomy::Volume> ct);
-  // Whether the last render_3d drew the lumen from Scene::lumen_lod.
+  // Whether the last render_3d drew the lumen from a level of detail, and
+  // which: 0 the full lumen, 1 Scene::lumen_lod, 2 Scene::lumen_lod_far.
   bool last_3d_used_lod() const;
+  int last_3d_lod_level() const;
   bool background_ready() const;
   // The last render_fluoro showed a CT background (a non-empty CT whose
   // projection for that geometry was installed).

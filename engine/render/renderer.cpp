@@ -93,11 +93,14 @@ uint pcg(uint v) {  // PCG-RXS-M-XS 32-bit hash (O'Neill 2014; Jarzynski & Olano
   return (word >> 22u) ^ word;
 }
 void main() {
+  // The target is stored top row first (read back without a flip): its row
+  // gl_FragCoord.y is image row top_row; the wire and vessel layers are in GL
+  // rows (bottom-up).
   ivec2 frag_px = ivec2(gl_FragCoord.xy);
-  int top_row = height - 1 - frag_px.y;
+  int top_row = frag_px.y;
   // texture() at the texel centres with NEAREST filtering reads exactly the
   // texel; on llvmpipe it costs about half of texelFetch.
-  vec2 uv = (vec2(frag_px) + 0.5) / vec2(textureSize(wire, 0));
+  vec2 uv = (vec2(float(frag_px.x), float(height - 1 - top_row)) + 0.5) / vec2(textureSize(wire, 0));
   float L = texture(background, vec2(uv.x, (float(top_row) + 0.5) / float(height))).r
           + texture(wire, uv).r;
   if (contrast_mu > 0.0) L += contrast_mu * max(texture(thickness, uv).r, 0.0);
@@ -215,19 +218,18 @@ struct Target {
   }
 };
 
-// Reads the bound framebuffer's RGBA8 colour, flipping to row 0 = top.
-Frame read_rgba(int w, int h) {
+// Reads the bound framebuffer's RGBA8 colour. Both views draw their colour
+// target upside down (framebuffer row r holds image row r: the composite
+// addresses its rows that way, the 3D view's clip y is negated), so
+// glReadPixels' rows, first row first, are the frame's, row 0 at the top: no
+// flip (which cost a third of the read-back: 0.44 of 0.75 ms at 640 × 480).
+Frame read_rgba_top_down(int w, int h) {
   Frame f;
   f.width = w;
   f.height = h;
   f.rgba.resize(static_cast<std::size_t>(w) * static_cast<std::size_t>(h) * 4);
   glPixelStorei(GL_PACK_ALIGNMENT, 1);
   glReadPixels(0, 0, w, h, GL_RGBA, GL_UNSIGNED_BYTE, f.rgba.data());
-  const std::size_t stride = static_cast<std::size_t>(w) * 4;
-  for (int y = 0; y < h / 2; ++y)  // GL rows are bottom-up: flip in place
-    std::swap_ranges(f.rgba.data() + static_cast<std::size_t>(y) * stride,
-                     f.rgba.data() + static_cast<std::size_t>(y + 1) * stride,
-                     f.rgba.data() + static_cast<std::size_t>(h - 1 - y) * stride);
   return f;
 }
 
@@ -471,14 +473,20 @@ struct Renderer::Impl {
   GlContext context;
   GLuint thickness_prog = 0, wire_prog = 0, composite_prog = 0, lit_prog = 0;
   GLuint lumen_vao = 0, lumen_pos = 0, lumen_normal = 0, lumen_color = 0, lumen_index = 0;
-  // The level of detail (Scene::lumen_lod): each coarse vertex follows its nearest
-  // lumen vertex (lod_source): rest position + that vertex's displacement, its
-  // (deformed) normal and its colour. lod_users: CSR, lumen vertex → coarse vertices.
-  GLuint lod_vao = 0, lod_pos = 0, lod_normal = 0, lod_color = 0, lod_index = 0;
-  std::vector<int> lod_source, lod_users_begin, lod_users;
-  std::vector<float> lod_rest, lod_positions, lod_normals, lod_colors;
+  // The levels of detail (Scene::lumen_lod, Scene::lumen_lod_far): each coarse
+  // vertex follows its nearest lumen vertex (source): rest position + that
+  // vertex's displacement, its (deformed) normal and its colour. users: CSR,
+  // lumen vertex → coarse vertices.
+  struct Lod {
+    const anatomy::TriangleMesh* mesh = nullptr;
+    double error_m = 0.0;
+    GLuint vao = 0, pos = 0, normal = 0, color = 0, index = 0;
+    std::vector<int> source, users_begin, users;
+    std::vector<float> rest, positions, normals, colors;
+  };
+  std::vector<Lod> lods;         // finest first
   std::vector<int> lod_changed;  // scratch
-  bool last_3d_coarse = false;
+  int last_3d_level = 0;         // 0: the full lumen, k: lods[k − 1]
   bool fluoro_background_shown = false;
   std::shared_ptr<const anatomy::Volume> ct;  // the fluoroscopy background volume (set_ct replaces it)
   GLuint wire_vao = 0, wire_vbo = 0, lit_vao = 0, lit_vbo = 0, empty_vao = 0;
@@ -536,26 +544,33 @@ struct Renderer::Impl {
     }
   }
 
-  bool has_lod() const { return lod_vao != 0; }
+  // What a level's vertices follow: positions, normals or colours.
+  enum class Follow { Position, Normal, Color };
 
-  // The coarse vertices following the listed lumen vertices, updated from `src`
-  // (stride floats per vertex; positions: rest + the lumen vertex's displacement).
-  void follow(const std::vector<int>& full, bool position, const std::vector<float>& src, std::vector<float>& dst,
-              int stride, GLuint buffer) {
-    if (!has_lod() || full.empty()) return;
-    lod_changed.clear();
-    for (int v : full) {
-      const std::size_t vi = static_cast<std::size_t>(v);
-      for (int e = lod_users_begin[vi]; e < lod_users_begin[vi + 1]; ++e) {
-        const int c = lod_users[static_cast<std::size_t>(e)];
-        const std::size_t ci = static_cast<std::size_t>(c), st = static_cast<std::size_t>(stride);
-        for (std::size_t k = 0; k < st; ++k)
-          dst[st * ci + k] = position ? lod_rest[3 * ci + k] + (positions[3 * vi + k] - base_positions[3 * vi + k])
-                                      : src[st * vi + k];
-        lod_changed.push_back(c);
+  // The coarse vertices of every level following the listed lumen vertices,
+  // updated from `src` (stride floats per vertex; positions: rest + the lumen
+  // vertex's displacement).
+  void follow(const std::vector<int>& full, Follow what, const std::vector<float>& src) {
+    if (full.empty()) return;
+    const std::size_t st = what == Follow::Color ? 4 : 3;
+    for (Lod& l : lods) {
+      std::vector<float>& dst = what == Follow::Position ? l.positions : what == Follow::Normal ? l.normals : l.colors;
+      lod_changed.clear();
+      for (int v : full) {
+        const std::size_t vi = static_cast<std::size_t>(v);
+        for (int e = l.users_begin[vi]; e < l.users_begin[vi + 1]; ++e) {
+          const int c = l.users[static_cast<std::size_t>(e)];
+          const std::size_t ci = static_cast<std::size_t>(c);
+          for (std::size_t k = 0; k < st; ++k)
+            dst[st * ci + k] = what == Follow::Position
+                                   ? l.rest[3 * ci + k] + (positions[3 * vi + k] - base_positions[3 * vi + k])
+                                   : src[st * vi + k];
+          lod_changed.push_back(c);
+        }
       }
+      upload_runs(what == Follow::Position ? l.pos : what == Follow::Normal ? l.normal : l.color, dst,
+                  static_cast<int>(st), lod_changed);
     }
-    upload_runs(buffer, dst, stride, lod_changed);
   }
   ~Impl() { stop_job(); }
 
@@ -623,8 +638,8 @@ struct Renderer::Impl {
     for (int v : renormalled) dirty.extend(position(v).cast<double>());
     upload_runs(lumen_pos, positions, 3, changed);
     upload_runs(lumen_normal, normals, 3, normal_changed);
-    follow(changed, true, positions, lod_positions, 3, lod_pos);
-    follow(normal_changed, false, normals, lod_normals, 3, lod_normal);
+    follow(changed, Follow::Position, positions);
+    follow(normal_changed, Follow::Normal, normals);
     for (int v : changed) mark[static_cast<std::size_t>(v)] &= static_cast<std::uint8_t>(~kPositionChanged);
     for (int v : normal_changed) mark[static_cast<std::size_t>(v)] &= static_cast<std::uint8_t>(~kNormalChanged);
     for (int v : displaced) mark[static_cast<std::size_t>(v)] &= static_cast<std::uint8_t>(~kDisplaced);
@@ -731,7 +746,7 @@ struct Renderer::Impl {
     if (hi >= lo)
       glNamedBufferSubData(lumen_color, static_cast<GLintptr>(lo) * 16, static_cast<GLsizeiptr>(hi - lo + 1) * 16,
                            colors.data() + 4 * static_cast<std::size_t>(lo));
-    follow(recoloured, false, colors, lod_colors, 4, lod_color);
+    follow(recoloured, Follow::Color, colors);
   }
 
   // The background L_ct for (carm, mu). Synchronous: computed now if the cache
@@ -1012,12 +1027,16 @@ Renderer::Renderer(std::shared_ptr<const Scene> scene, const ContextParams& cont
   }
   glVertexArrayElementBuffer(m.lumen_vao, m.lumen_index);
 
-  if (!sc.lumen_lod.facets.empty()) {
+  for (const auto& [mesh, error] : {std::pair{&sc.lumen_lod, sc.lumen_lod_error_m}, std::pair{&sc.lumen_lod_far, sc.lumen_lod_far_error_m}}) {
+    if (mesh->facets.empty()) continue;
+    Impl::Lod& l = m.lods.emplace_back();
+    l.mesh = mesh;
+    l.error_m = error;
     // Each coarse vertex follows its nearest lumen vertex (the grid's cells around it,
     // widening until one holds a vertex).
-    const auto& lod = sc.lumen_lod;
+    const auto& lod = *mesh;
     const std::size_t nc = lod.vertices.size();
-    m.lod_source.resize(nc);
+    l.source.resize(nc);
     for (std::size_t c = 0; c < nc; ++c) {
       const Vec3& p = lod.vertices[c];
       const auto cc = m.grid.cell_of(p);
@@ -1039,49 +1058,49 @@ Renderer::Renderer(std::shared_ptr<const Scene> scene, const ContextParams& cont
             }
         if (ring > std::max({m.grid.dims[0], m.grid.dims[1], m.grid.dims[2]})) break;
       }
-      m.lod_source[c] = std::max(best, 0);
+      l.source[c] = std::max(best, 0);
     }
-    m.lod_users_begin.assign(nv + 1, 0);
-    for (int v : m.lod_source) ++m.lod_users_begin[static_cast<std::size_t>(v) + 1];
-    for (std::size_t i = 1; i <= nv; ++i) m.lod_users_begin[i] += m.lod_users_begin[i - 1];
-    m.lod_users.resize(nc);
-    std::vector<int> fill(m.lod_users_begin.begin(), m.lod_users_begin.end() - 1);
+    l.users_begin.assign(nv + 1, 0);
+    for (int v : l.source) ++l.users_begin[static_cast<std::size_t>(v) + 1];
+    for (std::size_t i = 1; i <= nv; ++i) l.users_begin[i] += l.users_begin[i - 1];
+    l.users.resize(nc);
+    std::vector<int> fill(l.users_begin.begin(), l.users_begin.end() - 1);
     for (std::size_t c = 0; c < nc; ++c)
-      m.lod_users[static_cast<std::size_t>(fill[static_cast<std::size_t>(m.lod_source[c])]++)] = static_cast<int>(c);
-    m.lod_rest.resize(3 * nc);
-    m.lod_normals.resize(3 * nc);
-    m.lod_colors.resize(4 * nc);
+      l.users[static_cast<std::size_t>(fill[static_cast<std::size_t>(l.source[c])]++)] = static_cast<int>(c);
+    l.rest.resize(3 * nc);
+    l.normals.resize(3 * nc);
+    l.colors.resize(4 * nc);
     for (std::size_t c = 0; c < nc; ++c) {
-      const std::size_t v = static_cast<std::size_t>(m.lod_source[c]);
+      const std::size_t v = static_cast<std::size_t>(l.source[c]);
       for (std::size_t k = 0; k < 3; ++k) {
-        m.lod_rest[3 * c + k] = static_cast<float>(lod.vertices[c][static_cast<int>(k)]);
-        m.lod_normals[3 * c + k] = normals[3 * v + k];
+        l.rest[3 * c + k] = static_cast<float>(lod.vertices[c][static_cast<int>(k)]);
+        l.normals[3 * c + k] = normals[3 * v + k];
       }
-      for (std::size_t k = 0; k < 4; ++k) m.lod_colors[4 * c + k] = colors[4 * v + k];
+      for (std::size_t k = 0; k < 4; ++k) l.colors[4 * c + k] = colors[4 * v + k];
     }
-    m.lod_positions = m.lod_rest;
+    l.positions = l.rest;
     std::vector<std::uint32_t> lod_indices;
     lod_indices.reserve(lod.facets.size() * 3);
     for (const auto& f : lod.facets)
       for (int v : f) lod_indices.push_back(static_cast<std::uint32_t>(v));
-    glCreateBuffers(1, &m.lod_pos);
-    glNamedBufferData(m.lod_pos, static_cast<GLsizeiptr>(m.lod_positions.size() * 4), m.lod_positions.data(), GL_DYNAMIC_DRAW);
-    glCreateBuffers(1, &m.lod_normal);
-    glNamedBufferData(m.lod_normal, static_cast<GLsizeiptr>(m.lod_normals.size() * 4), m.lod_normals.data(), GL_DYNAMIC_DRAW);
-    glCreateBuffers(1, &m.lod_color);
-    glNamedBufferData(m.lod_color, static_cast<GLsizeiptr>(m.lod_colors.size() * 4), m.lod_colors.data(), GL_DYNAMIC_DRAW);
-    glCreateBuffers(1, &m.lod_index);
-    glNamedBufferData(m.lod_index, static_cast<GLsizeiptr>(lod_indices.size() * 4), lod_indices.data(), GL_STATIC_DRAW);
-    glCreateVertexArrays(1, &m.lod_vao);
-    glVertexArrayVertexBuffer(m.lod_vao, 0, m.lod_pos, 0, 12);
-    glVertexArrayVertexBuffer(m.lod_vao, 1, m.lod_normal, 0, 12);
-    glVertexArrayVertexBuffer(m.lod_vao, 2, m.lod_color, 0, 16);
+    glCreateBuffers(1, &l.pos);
+    glNamedBufferData(l.pos, static_cast<GLsizeiptr>(l.positions.size() * 4), l.positions.data(), GL_DYNAMIC_DRAW);
+    glCreateBuffers(1, &l.normal);
+    glNamedBufferData(l.normal, static_cast<GLsizeiptr>(l.normals.size() * 4), l.normals.data(), GL_DYNAMIC_DRAW);
+    glCreateBuffers(1, &l.color);
+    glNamedBufferData(l.color, static_cast<GLsizeiptr>(l.colors.size() * 4), l.colors.data(), GL_DYNAMIC_DRAW);
+    glCreateBuffers(1, &l.index);
+    glNamedBufferData(l.index, static_cast<GLsizeiptr>(lod_indices.size() * 4), lod_indices.data(), GL_STATIC_DRAW);
+    glCreateVertexArrays(1, &l.vao);
+    glVertexArrayVertexBuffer(l.vao, 0, l.pos, 0, 12);
+    glVertexArrayVertexBuffer(l.vao, 1, l.normal, 0, 12);
+    glVertexArrayVertexBuffer(l.vao, 2, l.color, 0, 16);
     for (GLuint a = 0; a < 3; ++a) {
-      glEnableVertexArrayAttrib(m.lod_vao, a);
-      glVertexArrayAttribFormat(m.lod_vao, a, a == 2 ? 4 : 3, GL_FLOAT, GL_FALSE, 0);
-      glVertexArrayAttribBinding(m.lod_vao, a, a);
+      glEnableVertexArrayAttrib(l.vao, a);
+      glVertexArrayAttribFormat(l.vao, a, a == 2 ? 4 : 3, GL_FLOAT, GL_FALSE, 0);
+      glVertexArrayAttribBinding(l.vao, a, a);
     }
-    glVertexArrayElementBuffer(m.lod_vao, m.lod_index);
+    glVertexArrayElementBuffer(l.vao, l.index);
   }
 
   glCreateBuffers(1, &m.wire_vbo);
@@ -1117,11 +1136,15 @@ Renderer::~Renderer() {
     return;
   }
   for (GLuint p : {m.thickness_prog, m.wire_prog, m.composite_prog, m.lit_prog}) glDeleteProgram(p);
-  for (GLuint b : {m.lumen_pos, m.lumen_normal, m.lumen_color, m.lumen_index, m.wire_vbo, m.lit_vbo, m.lod_pos,
-                   m.lod_normal, m.lod_color, m.lod_index})
+  for (GLuint b : {m.lumen_pos, m.lumen_normal, m.lumen_color, m.lumen_index, m.wire_vbo, m.lit_vbo})
     if (b) glDeleteBuffers(1, &b);
-  for (GLuint a : {m.lumen_vao, m.wire_vao, m.lit_vao, m.empty_vao, m.lod_vao})
+  for (GLuint a : {m.lumen_vao, m.wire_vao, m.lit_vao, m.empty_vao})
     if (a) glDeleteVertexArrays(1, &a);
+  for (const Impl::Lod& l : m.lods) {
+    for (GLuint b : {l.pos, l.normal, l.color, l.index})
+      if (b) glDeleteBuffers(1, &b);
+    if (l.vao) glDeleteVertexArrays(1, &l.vao);
+  }
   if (m.background_tex) glDeleteTextures(1, &m.background_tex);
   m.thickness_rt.release();
   m.wire_rt.release();
@@ -1145,7 +1168,8 @@ void Renderer::set_ct(std::shared_ptr<const anatomy::Volume> ct) {
 
 bool Renderer::background_shown() const { return impl_->fluoro_background_shown; }
 
-bool Renderer::last_3d_used_lod() const { return impl_->last_3d_coarse; }
+bool Renderer::last_3d_used_lod() const { return impl_->last_3d_level > 0; }
+int Renderer::last_3d_lod_level() const { return impl_->last_3d_level; }
 bool Renderer::background_ready() const { return impl_->background_ready(); }
 
 std::string Renderer::gl_renderer() const { return impl_->context.renderer(); }
@@ -1238,7 +1262,7 @@ Frame Renderer::render_fluoro(const RenderSnapshot& s, const FluoroSettings& fs)
   glUniform1i(uniform(m.composite_prog, "height"), H);
   glBindVertexArray(m.empty_vao);
   glDrawArrays(GL_TRIANGLES, 0, 3);
-  Frame f = read_rgba(W, H);
+  Frame f = read_rgba_top_down(W, H);
   if (glGetError() != GL_NO_ERROR) throw RenderError("render_fluoro: GL error");
   if (fs.hud) {
     char angles[96];
@@ -1299,7 +1323,11 @@ Frame Renderer::render_3d(const RenderSnapshot& s, const OrbitCamera& cam, const
   glClearBufferfv(GL_DEPTH, 0, &depth_one);
   const double ce = std::cos(cam.elevation_rad), se = std::sin(cam.elevation_rad);
   const Vec3 eye = cam.target + cam.distance_m * Vec3(ce * std::sin(cam.azimuth_rad), -ce * std::cos(cam.azimuth_rad), se);
-  const Eigen::Matrix4d mvp = perspective(cam.fov_y_rad, static_cast<double>(cam.width) / cam.height,
+  // Clip y negated: the colour target holds the image top row first
+  // (read_rgba_top_down); the mirror turns counter-clockwise front faces
+  // clockwise in window space (glFrontFace below).
+  const Eigen::Matrix4d mvp = Eigen::Vector4d(1.0, -1.0, 1.0, 1.0).asDiagonal() *
+                              perspective(cam.fov_y_rad, static_cast<double>(cam.width) / cam.height,
                                           0.01 * cam.distance_m, 10.0 * cam.distance_m) *
                               look_at(eye, cam.target, Vec3::UnitZ());
   glUseProgram(m.lit_prog);
@@ -1332,20 +1360,26 @@ Frame Renderer::render_3d(const RenderSnapshot& s, const OrbitCamera& cam, const
   // few mm, are not in ρ.)
   const Vec3 forward = (cam.target - eye).normalized();
   const double nearest_m = (m.lumen_centre - eye).dot(forward) - m.lumen_radius;
-  const bool coarse = m.has_lod() && vs.lod_max_error_px > 0 && nearest_m > 0 &&
-                      sc.lumen_lod_error_m * (0.5 * cam.height / std::tan(0.5 * cam.fov_y_rad)) / nearest_m <=
-                          vs.lod_max_error_px;
-  glBindVertexArray(coarse ? m.lod_vao : m.lumen_vao);
-  const std::size_t facets = coarse ? sc.lumen_lod.facets.size() : sc.lumen.facets.size();
+  // The coarsest level whose error qualifies.
+  int level = 0;
+  if (vs.lod_max_error_px > 0 && nearest_m > 0)
+    for (std::size_t k = 0; k < m.lods.size(); ++k)
+      if (m.lods[k].error_m * (0.5 * cam.height / std::tan(0.5 * cam.fov_y_rad)) / nearest_m <= vs.lod_max_error_px)
+        level = static_cast<int>(k) + 1;
+  glBindVertexArray(level > 0 ? m.lods[static_cast<std::size_t>(level - 1)].vao : m.lumen_vao);
+  const std::size_t facets =
+      level > 0 ? m.lods[static_cast<std::size_t>(level - 1)].mesh->facets.size() : sc.lumen.facets.size();
+  glFrontFace(GL_CW);  // the mirrored clip y (above)
   for (GLenum cull : {GL_FRONT, GL_BACK}) {
     glCullFace(cull);
     glDrawElements(GL_TRIANGLES, static_cast<GLsizei>(facets * 3), GL_UNSIGNED_INT, nullptr);
   }
-  m.last_3d_coarse = coarse;
+  glFrontFace(GL_CCW);
+  m.last_3d_level = level;
   glDisable(GL_CULL_FACE);
   glDepthMask(GL_TRUE);
   glDisable(GL_BLEND);
-  Frame f = read_rgba(cam.width, cam.height);
+  Frame f = read_rgba_top_down(cam.width, cam.height);
   if (glGetError() != GL_NO_ERROR) throw RenderError("render_3d: GL error");
   if (vs.hud) draw_hud(f, s, vs.hud_scale, "3D");
   return f;

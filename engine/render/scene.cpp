@@ -152,6 +152,8 @@ Scene make_scene(anatomy::TriangleMesh lumen, anatomy::Volume ct, const anatomy:
   if (lumen.facets.size() >= kLodMinFacets) {
     scene.lumen_lod = cluster_vertices(lumen, kLodCellEdges * mean_edge(lumen));
     scene.lumen_lod_error_m = surface_deviation(lumen, scene.lumen_lod);
+    scene.lumen_lod_far = cluster_vertices(lumen, kLodFarCellEdges * mean_edge(lumen));
+    scene.lumen_lod_far_error_m = surface_deviation(lumen, scene.lumen_lod_far);
   }
   scene.lumen = std::move(lumen);
   scene.ct = std::move(ct);

@@ -173,13 +173,17 @@ World& world() {
 // Arg 0: quantum noise on (1) or off (0); Arg 1: the dented wall moves every
 // frame (1: the vessel chord layer is redrawn each frame, the case in wall
 // contact) or stays (0: the layer is reused, navigation without contact).
-void BM_Fluoroscopy1024x768(benchmark::State& state) {
+// Args 2, 3 (optional): the image size (default 1024 × 768; the session's
+// visual thread renders 640 × 480).
+void BM_Fluoroscopy(benchmark::State& state) {
   World& w = world();
   FluoroSettings fs;
   if (state.range(0) == 0) fs.photons_per_pixel = 0;
   const bool moving_wall = state.range(1) != 0;
-  w.renderer->render_fluoro(w.snapshot, fs);  // background cached
   RenderSnapshot s = w.snapshot;
+  s.carm.pixels_u = static_cast<int>(state.range(2));
+  s.carm.pixels_v = static_cast<int>(state.range(3));
+  w.renderer->render_fluoro(s, fs);  // background cached
   const double cpu0 = process_cpu_s();
   for (auto _ : state) {
     ++s.frame_index;
@@ -195,12 +199,15 @@ void BM_Fluoroscopy1024x768(benchmark::State& state) {
   state.counters["dent_vertices"] = static_cast<double>(s.wall.size());
 }
 
-// Arg: the level of detail on (1, the default settings) or off (0: the full lumen always).
-void BM_View3d1024x768(benchmark::State& state) {
+// Arg 0: the level of detail on (1, the default settings) or off (0: the full
+// lumen always); Args 1, 2: the image size.
+void BM_View3d(benchmark::State& state) {
   World& w = world();
   View3dSettings vs;
   if (state.range(0) == 0) vs.lod_max_error_px = 0;
   OrbitCamera cam = w.camera;
+  cam.width = static_cast<int>(state.range(1));
+  cam.height = static_cast<int>(state.range(2));
   RenderSnapshot s = w.snapshot;
   const double cpu0 = process_cpu_s();
   for (auto _ : state) {
@@ -218,8 +225,12 @@ void BM_View3d1024x768(benchmark::State& state) {
   state.counters["cpu_ms_per_frame"] = 1e3 * (process_cpu_s() - cpu0) / static_cast<double>(state.iterations());
   state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
   state.counters["facets"] = static_cast<double>(w.ps.scene->lumen.facets.size());
-  state.counters["lod_facets"] = w.renderer->last_3d_used_lod() ? static_cast<double>(w.ps.scene->lumen_lod.facets.size()) : 0.0;
-  state.counters["lod_error_um"] = 1e6 * w.ps.scene->lumen_lod_error_m;
+  const int level = w.renderer->last_3d_lod_level();
+  state.counters["lod_level"] = level;
+  state.counters["lod_facets"] = level == 1   ? static_cast<double>(w.ps.scene->lumen_lod.facets.size())
+                                 : level == 2 ? static_cast<double>(w.ps.scene->lumen_lod_far.facets.size())
+                                              : 0.0;
+  state.counters["lod_error_um"] = level == 2 ? 1e6 * w.ps.scene->lumen_lod_far_error_m : 1e6 * w.ps.scene->lumen_lod_error_m;
 }
 
 void BM_EncodePng1024x768(benchmark::State& state) {
@@ -247,8 +258,11 @@ void BM_FluoroBackground1024x768(benchmark::State& state) {
 
 // Real time: llvmpipe rasterises in its own thread, so the calling thread's CPU time
 // undercounts the frame.
-BENCHMARK(BM_Fluoroscopy1024x768)->Args({1, 1})->Args({1, 0})->Args({0, 1})->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
-BENCHMARK(BM_View3d1024x768)->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
+BENCHMARK(BM_Fluoroscopy)->ArgNames({"noise", "moving_wall", "w", "h"})->Args({1, 1, 1024, 768})->Args({1, 0, 1024, 768})
+    ->Args({0, 1, 1024, 768})->Args({1, 1, 640, 480})->Args({1, 0, 640, 480})
+    ->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
+BENCHMARK(BM_View3d)->ArgNames({"lod", "w", "h"})->Args({1, 1024, 768})->Args({0, 1024, 768})->Args({1, 640, 480})
+    ->Unit(benchmark::kMillisecond)->MinTime(3.0)->UseRealTime();
 BENCHMARK(BM_EncodePng1024x768)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_FluoroBackground1024x768)->Unit(benchmark::kMillisecond)->Iterations(2);
 

@@ -833,6 +833,64 @@ TEST(View3d, LevelOfDetailForFarCamerasFollowsDentAndGrade) {
   EXPECT_FALSE(r.last_3d_used_lod());
 }
 
+// The far level of detail: coarser than the first (fewer facets, a larger
+// measured error, still within a voxel of the full tube), drawn from the
+// distance at which its own error spans lod_max_error_px pixels at the
+// lumen's nearest depth (the first level just inside that), looking like the
+// full lumen there, with the dent following on it and undone exactly.
+TEST(View3d, FarLevelOfDetailFromFartherAndFollowsTheDent) {
+  const double R = kTubeRadius, h = 0.35e-3;
+  auto scene = tube_scene(h, 20, 115);
+  const std::size_t full = scene->lumen.facets.size(), lod = scene->lumen_lod.facets.size(),
+                    far = scene->lumen_lod_far.facets.size();
+  ASSERT_GT(far, 0u);
+  EXPECT_LT(far, 3 * lod / 4);
+  EXPECT_GT(far, full / 12);
+  EXPECT_GT(scene->lumen_lod_far_error_m, scene->lumen_lod_error_m);
+  EXPECT_LT(scene->lumen_lod_far_error_m, h);
+  Renderer r(scene);
+  RenderSnapshot s;
+  s.wire_nodes = {Vec3(0, -0.9 * R, 0.0), Vec3(0, 0, 0.02)};
+  View3dSettings vs;
+  vs.hud = false;
+  vs.wire_display_scale = 1e-3;
+  vs.grade_halo_m = 3e-3;
+  vs.vessel_alpha = 1.0;
+  OrbitCamera cam;
+  cam.width = 96;
+  cam.height = 96;
+  const double rho = 0.040 + 0.5 * h;  // the tube's bounding radius (LevelOfDetailForFarCameras… checks it)
+  const double f = 0.5 * cam.height / std::tan(0.5 * cam.fov_y_rad);
+  const double switch_far = rho + scene->lumen_lod_far_error_m * f / vs.lod_max_error_px;
+  const double switch_lod = rho + scene->lumen_lod_error_m * f / vs.lod_max_error_px;
+  ASSERT_LT(1.03 * switch_lod, 0.97 * switch_far);
+  cam.distance_m = 0.97 * switch_far;
+  r.render_3d(s, cam, vs);
+  EXPECT_EQ(r.last_3d_lod_level(), 1);
+  cam.distance_m = 1.03 * switch_far;
+  const Frame coarse = r.render_3d(s, cam, vs);
+  EXPECT_EQ(r.last_3d_lod_level(), 2);
+  EXPECT_TRUE(r.last_3d_used_lod());
+  View3dSettings no_lod = vs;
+  no_lod.lod_max_error_px = 0;
+  const Frame ref = r.render_3d(s, cam, no_lod);
+  EXPECT_EQ(r.last_3d_lod_level(), 0);
+  double sum = 0;
+  for (std::size_t i = 0; i < ref.rgba.size(); ++i) sum += std::abs(int(coarse.rgba[i]) - int(ref.rgba[i]));
+  EXPECT_LT(sum / static_cast<double>(ref.rgba.size()), 1.5) << "the far level looks like the full lumen from there";
+  // A dent (3 mm towards the camera's side, Gaussian over 2 mm) moves the far level's wall.
+  RenderSnapshot dented = s;
+  const Vec3 at(0, -R, -0.02);
+  for (std::size_t i = 0; i < scene->lumen.vertices.size(); ++i) {
+    const double q = (scene->lumen.vertices[i] - at).norm() / 2e-3;
+    if (q < 3.0) dented.wall.push_back({static_cast<int>(i), Vec3(0, -3e-3 * std::exp(-q * q), 0)});
+  }
+  const Frame dent = r.render_3d(dented, cam, vs);
+  ASSERT_EQ(r.last_3d_lod_level(), 2);
+  EXPECT_NE(dent.rgba, coarse.rgba) << "the dent shows on the far level";
+  EXPECT_EQ(r.render_3d(s, cam, vs).rgba, coarse.rgba) << "and is undone exactly";
+}
+
 // ---------------------------------------------------------------------------
 
 TEST(Sinks, PngRoundTripAndNumberedFiles) {
