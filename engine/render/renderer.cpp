@@ -500,6 +500,19 @@ struct Renderer::Impl {
   std::vector<int> renormalled;    // their 1-ring, normals recomputed in the current upload
   std::vector<int> changed, normal_changed;  // scratch: vertices to upload
   std::vector<WallDisplacement> uploaded_wall;  // the wall the lumen buffers show
+  double max_displacement = 0.0;                // m, the largest of the displaced vertices' moves
+  // The lumen's index buffer holds its facets in Morton order of their
+  // centroids' grid cells, cut into chunks of kChunkFacets with the box of
+  // their rest vertices: a partial redraw of the vessel layer draws only the
+  // chunks whose box (grown by max_displacement) projects into its scissor.
+  struct FacetChunk {
+    GLsizei first = 0, count = 0;  // in indices
+    Eigen::AlignedBox3d box;
+  };
+  static constexpr std::size_t kChunkFacets = 1024;
+  std::vector<FacetChunk> chunks;
+  std::vector<GLsizei> draw_counts;
+  std::vector<const void*> draw_offsets;  // scratch for glMultiDrawElements
   std::uint64_t wall_version = 0;               // incremented by every upload that changed them
   Eigen::AlignedBox3d dirty;                    // world box of the facets changed since the chord layer was drawn
   // The vessel chord layer in thickness_rt: valid for this geometry and wall version.
@@ -509,6 +522,11 @@ struct Renderer::Impl {
   VertexGrid grid;
   std::vector<float> colors, halo_distance;  // per vertex: RGBA, distance to the nearest node (inf: none)
   std::vector<int> tinted;                   // vertices coloured by the halo in the current upload
+  // tint_wall's last inputs (the halo they painted is in colors).
+  bool tint_valid = false, tint_graded = false;
+  std::vector<Vec3> tint_nodes;
+  std::vector<std::array<float, 3>> tint_colors;
+  std::vector<double> tint_halo;
   // Background cache: the geometry and μ_water it was computed for.
   bool have_background = false;
   CArm background_carm;
@@ -636,6 +654,12 @@ struct Renderer::Impl {
     }
     // ... and around the new dent, at the new positions.
     for (int v : renormalled) dirty.extend(position(v).cast<double>());
+    max_displacement = 0.0;
+    for (int v : displaced)
+      max_displacement = std::max(
+          max_displacement, static_cast<double>((position(v) - Eigen::Map<const Eigen::Vector3f>(
+                                                                   base_positions.data() + 3 * static_cast<std::size_t>(v)))
+                                                    .norm()));
     upload_runs(lumen_pos, positions, 3, changed);
     upload_runs(lumen_normal, normals, 3, normal_changed);
     follow(changed, Follow::Position, positions);
@@ -673,8 +697,20 @@ struct Renderer::Impl {
 
   // glNamedBufferSubData of the listed vertices (stride floats each), sorted and
   // merged into runs with gaps of at most kRunGap vertices.
+  // A dense list (at least a quarter of the span between its least and
+  // greatest vertex, e.g. the grade halo's recoloured vertices, thousands per
+  // frame) is uploaded as that one span, unsorted: sorting it cost more than
+  // the copy (std::sort of the halo's lists: ~1 ms of the 3D view's CPU).
   void upload_runs(GLuint buffer, const std::vector<float>& data, int stride, std::vector<int>& vertices) {
     if (vertices.empty()) return;
+    const auto [least, greatest] = std::minmax_element(vertices.begin(), vertices.end());
+    if (4 * vertices.size() >= static_cast<std::size_t>(*greatest - *least + 1)) {
+      const std::size_t bytes = sizeof(float) * static_cast<std::size_t>(stride);
+      glNamedBufferSubData(buffer, static_cast<GLintptr>(static_cast<std::size_t>(*least) * bytes),
+                           static_cast<GLsizeiptr>(static_cast<std::size_t>(*greatest - *least + 1) * bytes),
+                           data.data() + static_cast<std::size_t>(stride) * static_cast<std::size_t>(*least));
+      return;
+    }
     std::sort(vertices.begin(), vertices.end());
     constexpr int kRunGap = 32;
     std::size_t a = 0;
@@ -690,9 +726,19 @@ struct Renderer::Impl {
     }
   }
 
-  // The grade halo (render.h): wall vertices near a wire node take its grade colour.
+  // The grade halo (render.h): wall vertices near a wire node take its grade
+  // colour. The same nodes, colours and reaches as the last call paint the
+  // same halo: nothing to do (the wire at rest, e.g. holding at the target).
   void tint_wall(const std::vector<Vec3>& nodes, const std::vector<std::array<float, 3>>& node_colors,
                  const std::vector<double>& node_halo, bool graded) {
+    if (tint_valid && graded == tint_graded && nodes == tint_nodes && node_colors == tint_colors &&
+        node_halo == tint_halo)
+      return;
+    tint_valid = true;
+    tint_graded = graded;
+    tint_nodes = nodes;
+    tint_colors = node_colors;
+    tint_halo = node_halo;
     int lo = static_cast<int>(halo_distance.size()), hi = -1;
     std::vector<int>& recoloured = changed;  // scratch (upload_wall is done with it)
     recoloured = tinted;
@@ -719,9 +765,22 @@ struct Renderer::Impl {
         const auto c0 = grid.cell_of(nodes[n] - Vec3::Constant(halo));
         const auto c1 = grid.cell_of(nodes[n] + Vec3::Constant(halo));
         const double halo2 = halo * halo;
-        for (int k = c0[2]; k <= c1[2]; ++k)
-          for (int j = c0[1]; j <= c1[1]; ++j)
+        // A cell whose box lies farther than the halo (plus 1 µm against the rounding
+        // of its bounds) holds no vertex within it: skipped (about half of the cube).
+        const double cull2 = halo2 + 1e-12;
+        auto gap = [&](int a, int c) {  // the node's distance from cell c's slab along axis a
+          const double x = nodes[n][a], b0 = grid.origin[a] + c * grid.cell, b1 = b0 + grid.cell;
+          return x < b0 ? b0 - x : x > b1 ? x - b1 : 0.0;
+        };
+        for (int k = c0[2]; k <= c1[2]; ++k) {
+          const double gz = gap(2, k), gz2 = gz * gz;
+          if (gz2 > cull2) continue;
+          for (int j = c0[1]; j <= c1[1]; ++j) {
+            const double gy = gap(1, j), gyz2 = gz2 + gy * gy;
+            if (gyz2 > cull2) continue;
             for (int i = c0[0]; i <= c1[0]; ++i) {
+              const double gx = gap(0, i);
+              if (gyz2 + gx * gx > cull2) continue;
               const int cell = grid.index(i, j, k);
               for (int e = grid.begin[static_cast<std::size_t>(cell)]; e < grid.begin[static_cast<std::size_t>(cell) + 1]; ++e) {
                 const int v = grid.ids[static_cast<std::size_t>(e)];
@@ -741,6 +800,8 @@ struct Renderer::Impl {
                 hi = std::max(hi, v);
               }
             }
+          }
+        }
       }
     }
     if (hi >= lo)
@@ -853,6 +914,7 @@ struct Renderer::Impl {
     glBindFramebuffer(GL_FRAMEBUFFER, thickness_rt.fbo);
     glViewport(0, 0, W, H);
     bool scissor = false;
+    std::array<double, 4> scissor_px{};  // columns x0..x1, image rows r0..r1 (pixel centres)
     if (region) {
       Eigen::AlignedBox2d px;
       bool in_front = true;
@@ -870,6 +932,37 @@ struct Renderer::Impl {
         glEnable(GL_SCISSOR_TEST);
         glScissor(x0, H - 1 - r1, x1 - x0 + 1, r1 - r0 + 1);
         scissor = true;
+        scissor_px = {static_cast<double>(x0), static_cast<double>(x1), static_cast<double>(r0), static_cast<double>(r1)};
+      }
+    }
+    // The chunks to draw: all, or (scissored) those whose box may reach a pixel
+    // centre of the scissor (their projection lies within the projected
+    // corners' hull; a box reaching behind the source is drawn). A pixel's sum
+    // then adds the same facets in the same order as a full redraw.
+    draw_counts.clear();
+    draw_offsets.clear();
+    for (const FacetChunk& ch : chunks) {
+      bool draw = true;
+      if (scissor) {
+        const Eigen::AlignedBox3d box(ch.box.min() - Vec3::Constant(max_displacement + 1e-4),
+                                      ch.box.max() + Vec3::Constant(max_displacement + 1e-4));
+        Eigen::AlignedBox2d px;
+        bool in_front = true;
+        for (int c = 0; c < 8 && in_front; ++c) {
+          const auto p = project_to_pixel(carm, box.corner(static_cast<Eigen::AlignedBox3d::CornerType>(c)));
+          if (p) px.extend(*p); else in_front = false;
+        }
+        draw = !in_front || !(px.max().x() < scissor_px[0] - 1.0 || px.min().x() > scissor_px[1] + 1.0 ||
+                              px.max().y() < scissor_px[2] - 1.0 || px.min().y() > scissor_px[3] + 1.0);
+      }
+      if (!draw) continue;
+      const void* offset = reinterpret_cast<const void*>(static_cast<std::uintptr_t>(ch.first) * sizeof(std::uint32_t));
+      if (!draw_counts.empty() &&
+          static_cast<const char*>(draw_offsets.back()) + draw_counts.back() * sizeof(std::uint32_t) == offset)
+        draw_counts.back() += ch.count;  // adjacent: one range
+      else {
+        draw_counts.push_back(ch.count);
+        draw_offsets.push_back(offset);
       }
     }
     const float zero[4] = {0, 0, 0, 0};
@@ -890,7 +983,9 @@ struct Renderer::Impl {
                 static_cast<float>(S.z()));
     glUniform1f(uniform(thickness_prog, "offset"), static_cast<float>(carm.source_to_isocenter_m));
     glBindVertexArray(lumen_vao);
-    glDrawElements(GL_TRIANGLES, static_cast<GLsizei>(scene->lumen.facets.size() * 3), GL_UNSIGNED_INT, nullptr);
+    if (!draw_counts.empty())
+      glMultiDrawElements(GL_TRIANGLES, draw_counts.data(), GL_UNSIGNED_INT, draw_offsets.data(),
+                          static_cast<GLsizei>(draw_counts.size()));
     glFrontFace(GL_CCW);
     glDisable(GL_BLEND);
     if (scissor) glDisable(GL_SCISSOR_TEST);
@@ -1004,10 +1099,45 @@ Renderer::Renderer(std::shared_ptr<const Scene> scene, const ContextParams& cont
     for (std::size_t f = 0; f < sc.lumen.facets.size(); ++f)
       for (int v : sc.lumen.facets[f]) m.vertex_facets[static_cast<std::size_t>(fill[static_cast<std::size_t>(v)]++)] = static_cast<int>(f);
   }
+  // The facets in Morton order of their centroids' grid cells (Morton 1966:
+  // the interleaved bits of the cell coordinates), cut into chunks.
   std::vector<std::uint32_t> indices;
-  indices.reserve(sc.lumen.facets.size() * 3);
-  for (const auto& f : sc.lumen.facets)
-    for (int v : f) indices.push_back(static_cast<std::uint32_t>(v));
+  {
+    const auto spread = [](std::uint64_t x) {  // 21 bits → every third bit
+      x &= 0x1FFFFF;
+      x = (x | x << 32) & 0x1F00000000FFFFull;
+      x = (x | x << 16) & 0x1F0000FF0000FFull;
+      x = (x | x << 8) & 0x100F00F00F00F00Full;
+      x = (x | x << 4) & 0x10C30C30C30C30C3ull;
+      x = (x | x << 2) & 0x1249249249249249ull;
+      return x;
+    };
+    const std::size_t nf = sc.lumen.facets.size();
+    std::vector<std::pair<std::uint64_t, std::uint32_t>> order(nf);
+    for (std::size_t f = 0; f < nf; ++f) {
+      const auto& t = sc.lumen.facets[f];
+      const Vec3 c = (sc.lumen.vertices[static_cast<std::size_t>(t[0])] + sc.lumen.vertices[static_cast<std::size_t>(t[1])] +
+                      sc.lumen.vertices[static_cast<std::size_t>(t[2])]) / 3.0;
+      const auto cell = m.grid.cell_of(c);
+      order[f] = {spread(static_cast<std::uint64_t>(cell[0])) | spread(static_cast<std::uint64_t>(cell[1])) << 1 |
+                      spread(static_cast<std::uint64_t>(cell[2])) << 2,
+                  static_cast<std::uint32_t>(f)};
+    }
+    std::stable_sort(order.begin(), order.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+    indices.reserve(nf * 3);
+    for (std::size_t k = 0; k < nf; ++k) {
+      if (k % Impl::kChunkFacets == 0) {
+        Impl::FacetChunk& ch = m.chunks.emplace_back();
+        ch.first = static_cast<GLsizei>(indices.size());
+      }
+      Impl::FacetChunk& ch = m.chunks.back();
+      for (int v : sc.lumen.facets[order[k].second]) {
+        indices.push_back(static_cast<std::uint32_t>(v));
+        ch.box.extend(sc.lumen.vertices[static_cast<std::size_t>(v)]);
+      }
+      ch.count += 3;
+    }
+  }
   glCreateBuffers(1, &m.lumen_pos);
   glNamedBufferData(m.lumen_pos, static_cast<GLsizeiptr>(m.positions.size() * 4), m.positions.data(), GL_DYNAMIC_DRAW);
   glCreateBuffers(1, &m.lumen_normal);
