@@ -449,8 +449,10 @@ options:
   --max-time-s S         stop after S simulated seconds (default: the scenario's limits.time_s)
   --target N             the active target, 0-based (default 0)
   --bind ADDR            --udp: address to listen on (default 127.0.0.1)
-  --render               run the visual thread (synthetic fluoroscopy and 3D view, EGL
-                         headless, 30 Hz) during the session
+  --render               run the visual thread during the session (EGL headless, 30 Hz):
+                         the 3D view every tick, the synthetic fluoroscopy pulsed at the
+                         scenario's imaging.fluoroscopy_frame_rate_fps while the pedal is
+                         pressed (the last image held between pulses and after)
   --frames DIR           --render: also write every rendered frame as PNG into DIR
   --serve PORT           --render: show both views live over HTTP on PORT (0: any free
                          port; the URL is printed): http://ADDR:PORT/ is a page with the
@@ -804,6 +806,8 @@ int run_command(const std::vector<std::string>& args) {
     VisualParams vp;
     vp.width = 640;
     vp.height = 480;
+    // Pulsed fluoroscopy at the scenario's rate, the last image held between pulses.
+    vp.fluoro_pulse_hz = scenario.imaging.fluoroscopy_frame_rate;
     vp.cpu = 0;  // off the haptic loop's CPU (LoopConfig::cpu = 1)
     vp.png_dir = frames_dir;
     // The fluoroscopy's CT background, built on the visual thread's worker

@@ -27,9 +27,11 @@ double visual_fps(const VisualStats& s) { return s.seconds > 0 ? static_cast<dou
 std::string visual_stats_text(const VisualStats& s) {
   char buf[512];
   std::snprintf(buf, sizeof buf,
-                "%llu frames in %.1f s (%.1f fps), render p50 %.1f ms p99 %.1f ms per tick, %llu ticks late, %llu skipped, "
-                "%llu errors; background CT %s",
-                static_cast<unsigned long long>(s.frames_rendered), s.seconds, visual_fps(s), 1e-6 * s.render.p50_ns,
+                "%llu frames in %.1f s (%.1f fps; %llu fluoroscopy, %llu 3D images), render p50 %.1f ms p99 %.1f ms per tick, "
+                "%llu ticks late, %llu skipped, %llu errors; background CT %s",
+                static_cast<unsigned long long>(s.frames_rendered), s.seconds, visual_fps(s),
+                static_cast<unsigned long long>(s.fluoro_frames), static_cast<unsigned long long>(s.view3d_frames),
+                1e-6 * s.render.p50_ns,
                 1e-6 * s.render.p99_ns, static_cast<unsigned long long>(s.late_ticks),
                 static_cast<unsigned long long>(s.frames_skipped), static_cast<unsigned long long>(s.errors),
                 s.background_ct_done ? "loaded"
@@ -59,11 +61,13 @@ std::string visual_stats_json(const VisualStats& s) {
   };
   char buf[768];
   std::snprintf(buf, sizeof buf,
-                "{\"frames_rendered\": %llu, \"seconds\": %.3f, \"fps\": %.2f, \"ticks\": %llu, \"late_ticks\": %llu, "
+                "{\"frames_rendered\": %llu, \"fluoro_frames\": %llu, \"view3d_frames\": %llu, \"seconds\": %.3f, "
+                "\"fps\": %.2f, \"ticks\": %llu, \"late_ticks\": %llu, "
                 "\"frames_skipped\": %llu, \"errors\": %llu, \"render_ms_p50\": %.3f, \"render_ms_p99\": %.3f, "
                 "\"render_ms_max\": %.3f, \"fluoro_frames_with_background\": %llu, \"background_ct_loaded\": %s, "
                 "\"background_ct_seconds\": %.3f, ",
-                static_cast<unsigned long long>(s.frames_rendered), s.seconds, visual_fps(s),
+                static_cast<unsigned long long>(s.frames_rendered), static_cast<unsigned long long>(s.fluoro_frames),
+                static_cast<unsigned long long>(s.view3d_frames), s.seconds, visual_fps(s),
                 static_cast<unsigned long long>(s.ticks), static_cast<unsigned long long>(s.late_ticks),
                 static_cast<unsigned long long>(s.frames_skipped), static_cast<unsigned long long>(s.errors),
                 1e-6 * s.render.p50_ns, 1e-6 * s.render.p99_ns, 1e-6 * s.render.max_ns,
@@ -79,6 +83,9 @@ VisualThread::VisualThread(std::shared_ptr<const render::Scene> scene, const ren
   if (!scene_) throw InputError("VisualThread", "a null scene", "a render::Scene");
   if (!(params_.rate_hz > 0.0 && params_.rate_hz <= 240.0))
     throw InputError("VisualParams.rate_hz", std::to_string(params_.rate_hz), "a rate in (0, 240] Hz");
+  if (!(params_.fluoro_pulse_hz >= 0.0 && params_.fluoro_pulse_hz <= 240.0))
+    throw InputError("VisualParams.fluoro_pulse_hz", std::to_string(params_.fluoro_pulse_hz),
+                     "0 (every tick) or a pulse rate in (0, 240] Hz");
   if (params_.width < 1 || params_.height < 1 || params_.width > 8192 || params_.height > 8192)
     throw InputError("VisualParams.width/height", std::to_string(params_.width) + "x" + std::to_string(params_.height),
                      "1..8192 pixels each");
@@ -286,9 +293,11 @@ void VisualThread::run() noexcept {
     const bool render =
         have_snapshot_ && (fresh || view_changed || !key_frames_.empty() || background_ready || ct_arrived);
     std::string error;
+    bool rendered = false;
     if (render) {
       try {
-        render_tick(fresh);
+        // A new background, or a key frame asked for: the fluoroscopy now, pulse or not.
+        rendered = render_tick(fresh, background_ready || ct_arrived || !key_frames_.empty());
         camera_changed = false;
       } catch (const std::exception& e) {
         error = e.what();
@@ -303,13 +312,13 @@ void VisualThread::run() noexcept {
       }
     }
     const std::int64_t end = clock.now_ns();
-    if (render) render_ns_.add(end - start);
+    if (rendered || !error.empty()) render_ns_.add(end - start);
     std::lock_guard<std::mutex> lock(mutex_);
     ++stats_.ticks;
     if (late) ++stats_.late_ticks;
     if (fresh) ++stats_.snapshots_taken;
-    if (render && error.empty()) ++stats_.frames_rendered;
-    if (!render) ++stats_.frames_skipped;
+    if (rendered && error.empty()) ++stats_.frames_rendered;
+    if (!rendered && error.empty()) ++stats_.frames_skipped;
     if (!error.empty()) {
       ++stats_.errors;
       stats_.last_error = error;
@@ -321,12 +330,39 @@ void VisualThread::run() noexcept {
   renderer_.reset();  // the GL context goes with the thread that made it
 }
 
-void VisualThread::render_tick(bool fresh) {
+bool VisualThread::render_tick(bool fresh, bool fluoro_forced) {
   if (fresh) local_ = buffer_.read_buffer();  // capacity reused: no allocation after the first
   local_.carm.pixels_u = params_.width;
   local_.carm.pixels_v = params_.height;
+  bool any = false;
   for (VisualView view : {VisualView::Fluoro, VisualView::View3d}) {
     if (view == VisualView::Fluoro ? !params_.fluoro : !params_.view3d) continue;
+    const bool pulsed = view == VisualView::Fluoro && params_.fluoro_pulse_hz > 0.0;
+    if (pulsed && have_fluoro_ && !fluoro_forced) {
+      // Last-image hold: no new image before the next pulse, nor while the pedal is up
+      // (the fluoroscopy time has not advanced since the last image).
+      const bool pedal = local_.fluoro_time_s > last_pulse_fluoro_s_;
+      const double period = 1.0 / params_.fluoro_pulse_hz;
+      if (!pedal) {
+        pedal_up_ = true;
+        continue;
+      }
+      if (pedal_up_) {  // pressed again: the pulse train starts anew
+        pedal_up_ = false;
+        next_pulse_s_ = local_.time_s + period;
+      } else {
+        if (local_.time_s < next_pulse_s_) continue;
+        next_pulse_s_ += period;  // a steady cadence (the first snapshot at or after each pulse time) …
+        if (next_pulse_s_ <= local_.time_s) next_pulse_s_ = local_.time_s + period;  // … unless far behind
+      }
+    } else if (pulsed && !have_fluoro_) {
+      next_pulse_s_ = local_.time_s + 1.0 / params_.fluoro_pulse_hz;
+    }
+    if (view == VisualView::Fluoro) {
+      have_fluoro_ = true;
+      last_pulse_fluoro_s_ = local_.fluoro_time_s;
+    }
+    any = true;
     auto frame = std::make_shared<const render::Frame>(
         view == VisualView::Fluoro ? renderer_->render_fluoro(local_, params_.fluoro_settings)
                                    : renderer_->render_3d(local_, camera_, params_.view3d_settings));
@@ -342,6 +378,7 @@ void VisualThread::render_tick(bool fresh) {
     {
       std::lock_guard<std::mutex> lock(mutex_);  // the count and the frame it counts change together
       if (with_background) ++stats_.fluoro_frames_with_background;
+      ++(view == VisualView::Fluoro ? stats_.fluoro_frames : stats_.view3d_frames);
       if (params_.keep_latest) {
         VisualLatest& info = latest_info_[static_cast<int>(view)];
         info.frame = frame;
@@ -356,7 +393,8 @@ void VisualThread::render_tick(bool fresh) {
     }
   }
   key_frames_.clear();
-  ++png_number_;
+  if (any) ++png_number_;
+  return any;
 }
 
 }  // namespace endo::trainer

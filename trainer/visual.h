@@ -91,6 +91,15 @@ struct VisualCommand {
 
 struct VisualParams {
   double rate_hz = 30.0;                 // (0, 240]
+  // Pulsed fluoroscopy (the scenario's imaging.fluoroscopy_frame_rate_fps):
+  // > 0 makes a new fluoroscopy image at most this often, by the snapshots'
+  // simulated time, and only while the pedal is pressed (the snapshot's
+  // fluoroscopy time advanced since the last image); between pulses, and
+  // with the pedal released, the last image holds (last-image hold), as on a
+  // C-arm's monitor. Pulses fall on the first snapshot at or after each pulse
+  // time (a steady cadence); pressing the pedal again starts the train anew. The 3D view is rendered every tick regardless. 0: a
+  // fluoroscopy image every rendered tick. [0, 240].
+  double fluoro_pulse_hz = 0.0;
   bool fluoro = true;                    // render the synthetic fluoroscopy
   bool view3d = true;                    // render the 3D view
   int width = 1024;                      // both views, pixels
@@ -123,7 +132,10 @@ struct VisualParams {
 
 struct VisualStats {
   std::uint64_t ticks = 0;            // loop periods run
-  std::uint64_t frames_rendered = 0;  // ticks that rendered (all enabled views)
+  std::uint64_t frames_rendered = 0;  // ticks that rendered (every enabled view, or with pulsed
+                                      // fluoroscopy the 3D view and a fluoroscopy pulse if due)
+  std::uint64_t fluoro_frames = 0;    // fluoroscopy images rendered
+  std::uint64_t view3d_frames = 0;    // 3D view images rendered
   std::uint64_t frames_skipped = 0;   // ticks with nothing new to render
   std::uint64_t late_ticks = 0;       // ticks that started more than a period late (re-anchored)
   std::uint64_t errors = 0;           // frames that threw (last_error holds the text)
@@ -199,7 +211,8 @@ class VisualThread {
 
  private:
   void run() noexcept;
-  void render_tick(bool fresh);
+  // Renders the views due this tick; returns whether any was rendered.
+  bool render_tick(bool fresh, bool fluoro_forced);
 
   std::shared_ptr<const render::Scene> scene_;
   VisualParams params_;
@@ -216,6 +229,12 @@ class VisualThread {
   std::vector<std::int64_t> key_frames_;
   bool have_snapshot_ = false;
   int png_number_ = 1;
+  // Pulsed fluoroscopy (VisualParams::fluoro_pulse_hz): the simulated time the
+  // next pulse is due, and the fluoroscopy time at the last image.
+  bool have_fluoro_ = false;
+  double next_pulse_s_ = 0.0;
+  double last_pulse_fluoro_s_ = 0.0;
+  bool pedal_up_ = false;  // the last due pulse was held for the pedal
   haptics::TimingHistogram render_ns_;
   std::thread ct_worker_;
   std::atomic<bool> ct_done_{false};

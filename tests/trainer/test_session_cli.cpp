@@ -207,13 +207,19 @@ TEST_F(SessionCli, RenderWritesEveryFrameAndTheReportHasKeyFrames) {
     EXPECT_TRUE(fs::exists(kWork / "frames" / "view3d_000001.png"));
     // run_timing.json counts the frames the visual thread rendered: one PNG per view each.
     const std::string timing = slurp(kWork / "report3" / "run_timing.json");
-    std::size_t fluoro_pngs = 0;
-    for (const auto& e : fs::directory_iterator(kWork / "frames"))
+    std::size_t fluoro_pngs = 0, view3d_pngs = 0;
+    for (const auto& e : fs::directory_iterator(kWork / "frames")) {
       if (e.path().filename().string().rfind("fluoro_", 0) == 0) ++fluoro_pngs;
+      if (e.path().filename().string().rfind("view3d_", 0) == 0) ++view3d_pngs;
+    }
     EXPECT_NE(timing.find("\"mode\": \"fast\""), std::string::npos) << timing;
-    EXPECT_NE(timing.find("\"frames_rendered\": " + std::to_string(fluoro_pngs) + ","), std::string::npos) << timing;
+    // The 3D view every rendered tick, the fluoroscopy when a pulse was due (pulsed, last image held).
+    EXPECT_NE(timing.find("\"frames_rendered\": " + std::to_string(view3d_pngs) + ","), std::string::npos) << timing;
+    EXPECT_NE(timing.find("\"fluoro_frames\": " + std::to_string(fluoro_pngs) + ","), std::string::npos) << timing;
+    EXPECT_NE(timing.find("\"view3d_frames\": " + std::to_string(view3d_pngs) + ","), std::string::npos) << timing;
+    EXPECT_GE(fluoro_pngs, 1u);
     EXPECT_NE(timing.find("\"real_time_factor\": "), std::string::npos) << timing;
-    EXPECT_NE(r.err.find("render: " + std::to_string(fluoro_pngs) + " frames in "), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("render: " + std::to_string(view3d_pngs) + " frames in "), std::string::npos) << r.err;
   } else {
     // Without EGL the session runs without video and says so.
     EXPECT_NE(r.err.find("render: no visual thread"), std::string::npos) << r.err;

@@ -16,6 +16,7 @@
 #include <chrono>
 #include <filesystem>
 #include <functional>
+#include <limits>
 #include <mutex>
 #include <string>
 #include <vector>
@@ -79,6 +80,62 @@ render::RenderSnapshot prototype_like(const render::RenderSnapshot& s) {
   p.contacts.reserve(s.contacts.size());
   p.wall.reserve(s.wall.size());
   return p;
+}
+
+TEST(VisualThread, PulsedFluoroscopyHoldsTheLastImageBetweenPulsesAndWithThePedalUp) {
+  // 8 pulses/s by the snapshots' simulated time (times exact in binary); the 3D view every rendered tick.
+  World w;
+  VisualParams params = small_params();
+  params.fluoro_pulse_hz = 8.0;
+  VisualThread v(w.scene, prototype_like(w.snapshot), params);
+  ASSERT_TRUE(v.start()) << v.error();
+  std::uint64_t expected = 0;
+  // Publishes a snapshot at simulated time t with fluoroscopy time f and
+  // returns (fluoroscopy images, 3D images) once the thread has rendered it
+  // (`ticks` rendering ticks: the first snapshot's also shows its CT
+  // background when that is ready, a forced fluoroscopy image).
+  auto at = [&](double t, double f, int ticks = 1) {
+    v.write_snapshot() = w.snapshot;
+    v.write_snapshot().time_s = t;
+    v.write_snapshot().fluoro_time_s = f;
+    v.write_snapshot().frame_index = static_cast<std::uint64_t>(std::llround(t * 1000));
+    v.publish();
+    expected += static_cast<std::uint64_t>(ticks);
+    EXPECT_TRUE(wait_for([&] { return v.stats().frames_rendered == expected; })) << v.stats().last_error;
+    const VisualStats st = v.stats();
+    return std::pair<std::uint64_t, std::uint64_t>(st.fluoro_frames, st.view3d_frames);
+  };
+  using P = std::pair<std::uint64_t, std::uint64_t>;
+  EXPECT_EQ(at(0.0, 0.0, 2), P(2, 2));  // the first image, then with its background; next pulse due at 0.125 s
+  const std::uint64_t first = v.latest(VisualView::Fluoro).sequence;
+  EXPECT_EQ(at(0.0625, 0.0625), P(2, 3));  // pedal down, before the pulse: held
+  EXPECT_EQ(v.latest(VisualView::Fluoro).sequence, first);
+  EXPECT_EQ(at(0.125, 0.125), P(3, 4));  // the pulse; next at 0.25 s
+  EXPECT_EQ(at(0.3125, 0.125), P(3, 5));  // past it, but the pedal is up: last-image hold
+  EXPECT_EQ(at(0.375, 0.1875), P(4, 6));  // pedal down again: a pulse now, the train anew (next at 0.5 s)
+  EXPECT_EQ(at(0.4375, 0.25), P(4, 7));
+  EXPECT_EQ(at(0.5, 0.3125), P(5, 8));
+  EXPECT_EQ(at(0.5625, 0.375), P(5, 9));  // the cadence: next at 0.625 s
+  EXPECT_EQ(at(0.625, 0.4375), P(6, 10));
+  // A key frame asked for gets a fluoroscopy image of the moment, pulse or not.
+  ASSERT_TRUE(v.send(VisualCommand::key_frame(5)));
+  ++expected;
+  ASSERT_TRUE(wait_for([&] { return v.stats().frames_rendered == expected; }));
+  EXPECT_EQ(v.stats().fluoro_frames, 7u);
+  v.stop();
+  const VisualStats st = v.stats();
+  EXPECT_EQ(st.ticks, st.frames_rendered + st.frames_skipped);
+  EXPECT_NE(visual_stats_json(st).find("\"fluoro_frames\": 7, \"view3d_frames\": 11,"), std::string::npos)
+      << visual_stats_json(st);
+}
+
+TEST(VisualThread, RejectsABadPulseRate) {
+  World w;
+  for (double hz : {-1.0, 241.0, std::numeric_limits<double>::quiet_NaN()}) {
+    VisualParams params = small_params();
+    params.fluoro_pulse_hz = hz;
+    EXPECT_THROW(VisualThread(w.scene, prototype_like(w.snapshot), params), InputError) << hz;
+  }
 }
 
 TEST(VisualThread, FramesAreTheRenderersFramesOfThePublishedSnapshot) {
