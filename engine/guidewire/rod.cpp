@@ -18,7 +18,6 @@ namespace {
 constexpr int kBand = 10;  // half bandwidth: a bending element spans dofs 4(i−1) … 4(i+1)+2
 constexpr double kTwoPi = 6.283185307179586476925286766559;
 constexpr double kMaxElasticStrain = 0.01;  // ε_y of the plausible motion (rod.h, rod_step)
-constexpr double kMaxStrainJump = 2e-4;  // largest growth of max edge strain accepted per step
 
 // Speed (issue 3 benchmark): the element kernels, the frame update and the substep are
 // marked [[gnu::flatten]] because g++ 12 -O2 leaves many of the small fixed-size Eigen
@@ -677,19 +676,17 @@ Eigen::MatrixXd rod_hessian_dense(const RodModel& m, const RodState& s) {
 }
 
 namespace {
-// rod_update_frames; returns the largest edge strain | |e|/|ē| − 1 | (for the step's
-// strain check), or −1 if an edge has zero length (its frame is then left as it was).
-[[gnu::flatten]] double update_frames(const RodModel& m, RodState& s) {
+// rod_update_frames; false if an edge has zero length (its frame is then left as it was).
+[[gnu::flatten]] bool update_frames(const RodModel& m, RodState& s) {
   const size_t Ne = static_cast<size_t>(m.n_edges());
-  double strain = 0.0;
+  bool ok = true;
   for (size_t k = 0; k < Ne; ++k) {
     const Vec3 e = s.x[k + 1] - s.x[k];
     const double l = e.norm();
     if (!(l > 0.0)) {
-      strain = -1.0;
+      ok = false;
       continue;
     }
-    if (strain >= 0.0) strain = std::max(strain, std::abs(l / m.rest_length[k] - 1.0));
     const Vec3 t = (1.0 / l) * e;
     Vec3 d = parallel_transport(s.tangent[k], t, s.d1[k]);  // time-parallel transport
     d -= d.dot(t) * t;
@@ -706,7 +703,7 @@ namespace {
     const double dang = ang - old;  // remainder(x, 2π) = x exactly for |x| < π
     s.ref_twist[i] = old + (std::abs(dang) < 0.5 * kTwoPi ? dang : std::remainder(dang, kTwoPi));
   }
-  return strain;
+  return ok;
 }
 }  // namespace
 
@@ -876,7 +873,7 @@ inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11
 // is not positive definite or the result is not finite (state then partly updated:
 // the caller restores it).
 [[gnu::flatten]] bool substep(const RodModel& m, RodState& s, const RodInput& in, const ContactSet* contacts, double h,
-             double reg, bool check_strain) {
+             double reg) {
   RodWorkspace& w = *s.work;
   const size_t N = static_cast<size_t>(m.n_nodes), Ne = N - 1;
   const size_t n = static_cast<size_t>(w.n);
@@ -897,8 +894,6 @@ inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11
   const int* Ap = static_cast<const int*>(w.A->p);
 
   compute_edges(s, w.e, w.t, w.m1, w.m2, w.len, static_cast<size_t>(std::max(0, k_elem - 1)));
-  double strain0 = 0.0;
-  for (size_t k = 0; k < Ne; ++k) strain0 = std::max(strain0, std::abs(w.len[k] / m.rest_length[k] - 1.0));
   // (v, ω) => qdot
   for (size_t k = 0; k < N; ++k)
     for (int c = 0; c < 3; ++c) w.qdot[4 * k + static_cast<size_t>(c)] = s.v[k](c);
@@ -1071,13 +1066,9 @@ inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11
     s.x[kk] = m.entry_point + (m.arclength[kk] - (m.length() - d)) * m.entry_direction;
     if (k + 1 < held) s.theta[kk] = in.rotation_rad;
   }
-  // (x) => reference frames, reference twist; the largest edge strain. (On a rejected
-  // substep the caller restores the whole state, frames included.)
-  const double strain1 = update_frames(m, s);
-  if (strain1 < 0.0) return false;
-  // A single linearised step that rotates an edge by δφ lengthens it by ≈ δφ²/2 (e.g.
-  // when a pre-shaped tip leaves the sheath). Such a step is redone with substeps.
-  if (check_strain && strain1 - strain0 > kMaxStrainJump) return false;
+  // (x) => reference frames, reference twist. (On a rejected substep the caller restores
+  // the whole state, frames included.)
+  if (!update_frames(m, s)) return false;
   for (size_t k = 0; k < N; ++k)
     if (!s.x[k].allFinite() || !s.v[k].allFinite()) return false;
   for (size_t k = 0; k < Ne; ++k)
@@ -1096,7 +1087,7 @@ bool integrate(const RodModel& m, RodState& s, const RodInput& in, const Contact
     const double a = static_cast<double>(q) / n_sub;
     RodInput iq{in0.insertion_m + a * (in.insertion_m - in0.insertion_m),
                 in0.rotation_rad + a * (in.rotation_rad - in0.rotation_rad)};
-    if (!substep(m, s, iq, contacts, h, reg, false)) return false;
+    if (!substep(m, s, iq, contacts, h, reg)) return false;
   }
   return true;
 }
