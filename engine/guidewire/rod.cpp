@@ -852,20 +852,30 @@ void restore(RodState& s) {
 // contiguous entries H(0 … b, b), a fixed-length loop g++ turns into SSE2 pairs; the
 // variable-length loop it replaces ran at ≈ 8.5 instructions per entry, measured with
 // callgrind). The same additions in the same order as before: bit-identical.
-template <int B>
+// Local columns ≥ F (and gradient entries ≥ F) are stored, not added: the elements run in
+// order of their base 4(i−1), and the entries of local columns 7 … 10 (x_{i+1}, θ_i)
+// lie in no earlier element's block (element i−1 ends at dof 4i+2 = local 6), so these
+// are their first contributions; for the first element of the pass every entry is
+// (F = 0). Storing x where the band was zeroed and x added gives the same value
+// (0 + x = x), so the band and gradient need no zeroing.
+template <int B, bool Add>
 inline void scatter_column(double* __restrict col, const double* __restrict Hcol) {
-  for (int a = 0; a <= B; ++a) col[a] += Hcol[a];
+  for (int a = 0; a <= B; ++a) {
+    if constexpr (Add) col[a] += Hcol[a];
+    else col[a] = Hcol[a];
+  }
 }
-template <int S, int... B>
+template <int F, int... B>
 inline void scatter_columns(double* band, const int* off, int base, const Mat11& H,
                             std::integer_sequence<int, B...>) {
-  (scatter_column<B>(band + off[B] + base, H.data() + 11 * B), ...);
+  (scatter_column<B, (B < F)>(band + off[B] + base, H.data() + 11 * B), ...);
 }
-template <int S>
+template <int F>
 inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11& G, const Mat11& H) {
   double* grad = w.grad.data() + base;
-  for (int a = 0; a < S; ++a) grad[a] += G(a);
-  scatter_columns<S>(band, w.col_offset.data() + base, base, H, std::make_integer_sequence<int, S>{});
+  for (int a = 0; a < F; ++a) grad[a] += G(a);
+  for (int a = F; a < 11; ++a) grad[a] = G(a);
+  scatter_columns<F>(band, w.col_offset.data() + base, base, H, std::make_integer_sequence<int, 11>{});
 }
 
 // One implicit-Euler substep of size h towards the (already clamped) command `in`.
@@ -891,7 +901,6 @@ inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11
   const size_t kf = static_cast<size_t>(kfree);
   const int k_elem = std::max(0, (kfree - 6 + 3) / 4);  // first stretch element reaching a free dof
   const size_t c_touch = static_cast<size_t>(std::max(0, kfree - kBand));  // first column an element writes
-  const int* Ap = static_cast<const int*>(w.A->p);
 
   compute_edges(s, w.e, w.t, w.m1, w.m2, w.len, static_cast<size_t>(std::max(0, k_elem - 1)));
   // (v, ω) => qdot
@@ -899,16 +908,19 @@ inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11
     for (int c = 0; c < 3; ++c) w.qdot[4 * k + static_cast<size_t>(c)] = s.v[k](c);
   for (size_t k = 0; k < Ne; ++k) w.qdot[4 * k + 3] = s.omega[k];
 
-  std::fill(w.grad.begin() + static_cast<std::ptrdiff_t>(c_touch), w.grad.end(), 0.0);
   // The elastic Hessian H is assembled in place in A's value array (its pattern), then
-  // scaled into A by the pass that forms H·qdot.
-  std::fill(Ax + Ap[c_touch], Ax + Ap[n], 0.0);
+  // scaled into A by the pass that forms H·qdot. The elements' blocks cover every entry
+  // of the free columns (kfree … n−1, the only ones read), so neither A's values nor the
+  // gradient are zeroed first: each entry's first contribution is stored (scatter_element).
   const EdgeGeom g{&w.e, &w.t, &w.m1, &w.m2, &w.len};
+  bool first_element = true;
   for_each_element(
       m, s, g, true,
       [&](int base, int size, const Vec11& G, const Mat11& H) {
         (void)size;  // always 11: stretch rides with the bending elements
-        scatter_element<11>(w, Ax, base, G, H);
+        if (first_element) scatter_element<0>(w, Ax, base, G, H);
+        else scatter_element<7>(w, Ax, base, G, H);
+        first_element = false;
       },
       kfree);
 
@@ -917,7 +929,9 @@ inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11
   // A = (1 + hα) M + (hβ + h²) H + h D_friction + h D_drag + h² K_contact (free columns;
   // CHOLMOD's incremental factorisation reads only columns kfree … n−1 of A).
   const double cH = h * m.beta + h * h;
-  std::fill(w.Hv.begin() + static_cast<std::ptrdiff_t>(c_touch), w.Hv.end(), 0.0);
+  // Row c of Hv is first written by column c (earlier columns reach rows < c only), so
+  // only the prescribed rows c_touch … kfree−1, which free columns add to, are zeroed.
+  std::fill(w.Hv.begin() + static_cast<std::ptrdiff_t>(c_touch), w.Hv.begin() + static_cast<std::ptrdiff_t>(kf), 0.0);
   {
     const double* q = w.qdot.data();
     double* Hv = w.Hv.data();
@@ -932,7 +946,7 @@ inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11
         acc += hrc * q[r];
         col[r] = cH * hrc;
       }
-      Hv[c] += acc + col[c] * qc;
+      Hv[c] = acc + col[c] * qc;
       col[c] *= cH;
     }
   }
