@@ -878,6 +878,39 @@ inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11
   scatter_columns<F>(band, w.col_offset.data() + base, base, H, std::make_integer_sequence<int, 11>{});
 }
 
+// Column c of the upper band in the H·qdot pass (substep): its entries col[0 … L−1] are
+// rows r0 … c−1 and col[L] is the diagonal (q, Hv offset to r0 likewise). Adds H(r, c) q_c
+// to Hv_r (r < c), stores Hv_c = Σ_r H(r, c) q_r (summed from r0 up, then the diagonal)
+// and scales the column by cH. A fixed height L lets g++ unroll it and pair the
+// independent updates; the sum keeps its order (bit-identical to the loop).
+template <size_t L>
+inline void hv_column(double* __restrict col, const double* __restrict q, double* __restrict Hv, double cH) {
+  const double qc = q[L];
+  double acc = 0.0;
+#pragma GCC unroll 16
+  for (size_t r = 0; r < L; ++r) {
+    const double hrc = col[r];
+    Hv[r] += hrc * qc;
+    acc += hrc * q[r];
+    col[r] = cH * hrc;
+  }
+  Hv[L] = acc + col[L] * qc;
+  col[L] *= cH;
+}
+inline void hv_column_any(double* __restrict col, const double* __restrict q, double* __restrict Hv, double cH,
+                          size_t L) {
+  const double qc = q[L];
+  double acc = 0.0;
+  for (size_t r = 0; r < L; ++r) {
+    const double hrc = col[r];
+    Hv[r] += hrc * qc;
+    acc += hrc * q[r];
+    col[r] = cH * hrc;
+  }
+  Hv[L] = acc + col[L] * qc;
+  col[L] *= cH;
+}
+
 // One implicit-Euler substep of size h towards the (already clamped) command `in`.
 // reg > 0 adds reg·diag(A) (counted fallback). Returns false when the factorisation
 // is not positive definite or the result is not finite (state then partly updated:
@@ -938,16 +971,13 @@ inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11
     for (size_t c = kf; c < n; ++c) {
       const size_t r0 = static_cast<size_t>(w.col_first_row[c]);
       double* col = Ax + w.col_offset[c];  // entry (r, c) at col[r]
-      const double qc = q[c];
-      double acc = 0.0;
-      for (size_t r = r0; r < c; ++r) {
-        const double hrc = col[r];
-        Hv[r] += hrc * qc;
-        acc += hrc * q[r];
-        col[r] = cH * hrc;
+      switch (c - r0) {  // the profile's column heights (8–11 entries), unrolled
+        case 7: hv_column<7>(col + r0, q + r0, Hv + r0, cH); break;
+        case 8: hv_column<8>(col + r0, q + r0, Hv + r0, cH); break;
+        case 9: hv_column<9>(col + r0, q + r0, Hv + r0, cH); break;
+        case 10: hv_column<10>(col + r0, q + r0, Hv + r0, cH); break;
+        default: hv_column_any(col + r0, q + r0, Hv + r0, cH, c - r0); break;
       }
-      Hv[c] = acc + col[c] * qc;
-      col[c] *= cH;
     }
   }
 
