@@ -27,13 +27,14 @@ constexpr double kMaxElasticStrain = 0.01;  // ε_y of the plausible motion (rod
 // time). The bending/twist element accumulates its Hessian as 3 × 3 blocks and writes
 // only the upper triangle; terms that vanish identically at the anchored frame are not
 // computed; each stretch element rides with a bending element, so every 11-dof block is
-// scattered once, straight into A's value array. One pass over the free columns forms
+// scattered once, from its 3 × 3 blocks straight into A's value array (emit_local_hessian:
+// no 11 × 11 array in between), each entry's first contribution stored rather than added
+// to a zeroed band. One pass over the free columns forms
 // H·v and scales H into A. The system is assembled over the profile of the element
 // blocks, and only its part beyond the sheath-held dof prefix is computed and factorised
 // (substep); the solve takes one right-hand-side column.
 
 using Vec11 = Eigen::Matrix<double, 11, 1>;
-using Mat11 = Eigen::Matrix<double, 11, 11>;
 
 // Parallel transport of v by the rotation taking unit a to unit b about a × b
 // (Bergou et al. 2008 §4.2). Identity for a = b; left unchanged for a = −b (undefined).
@@ -318,11 +319,11 @@ struct EdgeGeom {
 
 // Stretch of edge k (VERIFICATION A): E = ½ EA (|e|/|ē| − 1)² |ē|.
 // ∂E/∂e = EA ε t; ∂²E/∂e² = (EA/|ē|) t tᵀ + (EA ε/|e|)(I − t tᵀ), ε = |e|/|ē| − 1.
-// Added into the local block of a bending element at offset `off` (0: edge i−1 of the
-// element at node i, whose dofs x_{i−1}, θ_{i−1}, x_i are local 0–6; 4: edge i, local 4–10),
-// upper triangle only.
+// Its gradient is added into the local block of a bending element at offset `off` (0: edge
+// i−1 of the element at node i, whose dofs x_{i−1}, θ_{i−1}, x_i are local 0–6; 4: edge i,
+// local 4–10); its Hessian He = ∂²E/∂e² is returned (LocalHess adds it to the blocks).
 [[gnu::flatten]] double add_stretch_element(const RodModel& m, const EdgeGeom& g, int k, bool hess, Vec11& G,
-                                            Mat11& H, int off) {
+                                            Mat3& He, int off) {
   const size_t kk = static_cast<size_t>(k);
   const double lb = m.rest_length[kk], l = (*g.len)[kk], EA = m.EA[kk];
   const Vec3& t = (*g.t)[kk];
@@ -333,12 +334,9 @@ struct EdgeGeom {
   if (hess) {
     // He = (EA/|ē|) t tᵀ + (EA ε/|e|)(I − t tᵀ) = a t tᵀ + b I
     const double b = EA * eps / l, a = EA / lb - b;
-    Mat3 He = Mat3::Zero();
+    He.setZero();
     sym1_add(He, a, t);
     He.diagonal().array() += b;
-    H.block<3, 3>(off, off) += He;
-    H.block<3, 3>(off + 4, off + 4) += He;
-    H.block<3, 3>(off, off + 4) -= He;
   }
   return 0.5 * EA * eps * eps * lb;
 }
@@ -366,15 +364,80 @@ struct EdgeGeom {
 //
 // The Hessian over v is accumulated as its blocks (E00, E01, E11 over the edges, P over
 // edge × angle, T over the angles; the lower blocks follow by symmetry), and only the
-// upper triangle of the 11 × 11 block is written (H11(a, b), a ≤ b; the sinks mirror it).
+// upper triangle of the 11 × 11 block is emitted (emit_local_hessian; the sinks mirror it).
 struct BendHess {
   Mat3 E00, E01, E11;     // ∂²E/∂e0², ∂²E/∂e0∂e1, ∂²E/∂e1²
   Vec3 P[2][2];           // P[j][k] = ∂²E/∂e_j∂θ_k
   double T00, T01, T11;   // ∂²E/∂θ_j∂θ_k
 };
 
+// The Hessian of one 11-dof block: bending/twist element i over (e0, e1, θ0, θ1) and the
+// stretch Hessians of the edges riding with it (slot 0: edge i−1, slot 1: edge i), kept as
+// blocks; emit() maps them onto the dofs (x_{i−1}, θ_{i−1}, x_i, θ_i, x_{i+1}) entry by entry,
+// straight into the sink (no 11 × 11 array in between).
+struct LocalHess {
+  BendHess b;             // E00 and E11 mirrored (full)
+  Mat3 He[2];             // stretch ∂²E/∂e² of edge i−1 (slot 0) and edge i (slot 1)
+  bool stretch[2] = {false, false};
+};
+
+// H11 = Tᵀ H8 T (e0 = x_i − x_{i−1}, e1 = x_{i+1} − x_i; T: ±identity blocks) plus the
+// stretch blocks (He at (x_a, x_a), (x_b, x_b), −He at (x_a, x_b) of edge (a, b)): calls
+// put(r, c, value) once for every local entry r ≤ c, column by column (the values, in the
+// order of their terms, of the 11 × 11 block the elements used to write: same bits).
+template <class Put>
+inline void emit_local_hessian(const LocalHess& L, Put&& put) {
+  const Mat3& A = L.b.E00;
+  const Mat3& B = L.b.E01;
+  const Mat3& C = L.b.E11;
+  const Vec3& p0 = L.b.P[0][0];
+  const Vec3& p1 = L.b.P[0][1];
+  const Vec3& q0 = L.b.P[1][0];
+  const Vec3& q1 = L.b.P[1][1];
+  const Mat3& S0 = L.He[0];
+  const Mat3& S1 = L.He[1];
+  const bool s0 = L.stretch[0], s1 = L.stretch[1];
+#pragma GCC unroll 3
+  for (int c = 0; c < 3; ++c)  // x_{i−1}
+#pragma GCC unroll 3
+    for (int r = 0; r <= c; ++r) put(r, c, s0 ? A(r, c) + S0(r, c) : A(r, c));
+#pragma GCC unroll 3
+  for (int r = 0; r < 3; ++r) put(r, 3, -p0(r));  // θ_{i−1}
+  put(3, 3, L.b.T00);
+#pragma GCC unroll 3
+  for (int c = 0; c < 3; ++c) {  // x_i
+#pragma GCC unroll 3
+    for (int r = 0; r < 3; ++r) put(r, 4 + c, s0 ? (B(r, c) - A(r, c)) - S0(r, c) : B(r, c) - A(r, c));
+    put(3, 4 + c, p0(c) - q0(c));
+#pragma GCC unroll 3
+    for (int r = 0; r <= c; ++r) {
+      double v = ((A(r, c) - B(r, c)) - B(c, r)) + C(r, c);
+      if (s0) v += S0(r, c);
+      if (s1) v += S1(r, c);
+      put(4 + r, 4 + c, v);
+    }
+  }
+#pragma GCC unroll 3
+  for (int r = 0; r < 3; ++r) put(r, 7, -p1(r));  // θ_i
+  put(3, 7, L.b.T01);
+#pragma GCC unroll 3
+  for (int r = 0; r < 3; ++r) put(4 + r, 7, p1(r) - q1(r));
+  put(7, 7, L.b.T11);
+#pragma GCC unroll 3
+  for (int c = 0; c < 3; ++c) {  // x_{i+1}
+#pragma GCC unroll 3
+    for (int r = 0; r < 3; ++r) put(r, 8 + c, -B(r, c));
+    put(3, 8 + c, q0(c));
+#pragma GCC unroll 3
+    for (int r = 0; r < 3; ++r) put(4 + r, 8 + c, s1 ? (B(r, c) - C(r, c)) - S1(r, c) : B(r, c) - C(r, c));
+    put(7, 8 + c, q1(c));
+#pragma GCC unroll 3
+    for (int r = 0; r <= c; ++r) put(8 + r, 8 + c, s1 ? C(r, c) + S1(r, c) : C(r, c));
+  }
+}
+
 [[gnu::flatten]] double bend_twist_element(const RodModel& m, const RodState& s, const EdgeGeom& g, int i, bool hess,
-                                           Vec11& G11, Mat11& H11, double* e_bend, double* e_twist) {
+                                           Vec11& G11, BendHess& Hb, double* e_bend, double* e_twist) {
   const size_t ii = static_cast<size_t>(i);
   const Vec3& e0 = (*g.e)[ii - 1];
   const Vec3& e1 = (*g.e)[ii];
@@ -386,7 +449,6 @@ struct BendHess {
 
   Vec3 g0 = Vec3::Zero(), g1 = Vec3::Zero();  // ∂E/∂e0, ∂E/∂e1
   double gt[2] = {0.0, 0.0};                  // ∂E/∂θ0, ∂E/∂θ1
-  BendHess Hb;
   if (hess) {
     Hb.E00.setZero();
     Hb.E01.setZero();
@@ -572,33 +634,9 @@ struct BendHess {
   G11.segment<3>(4) = g0 - g1;
   G11(7) = gt[1];
   G11.segment<3>(8) = g1;
-  if (hess) {
-    // H11 = Tᵀ H8 T with e0 = x_i − x_{i−1}, e1 = x_{i+1} − x_i (T: ±identity blocks),
-    // upper triangle only.
+  if (hess) {  // the lower triangles, read by emit_local_hessian's off-diagonal blocks
     sym_mirror(Hb.E00);
     sym_mirror(Hb.E11);
-    const Mat3& A = Hb.E00;
-    const Mat3& B = Hb.E01;
-    const Mat3& C = Hb.E11;
-    const Vec3& p0 = Hb.P[0][0];
-    const Vec3& p1 = Hb.P[0][1];
-    const Vec3& q0 = Hb.P[1][0];
-    const Vec3& q1 = Hb.P[1][1];
-    H11.block<3, 3>(0, 0) = A;
-    H11.block<3, 1>(0, 3) = -p0;
-    H11.block<3, 3>(0, 4) = B - A;
-    H11.block<3, 1>(0, 7) = -p1;
-    H11.block<3, 3>(0, 8) = -B;
-    H11(3, 3) = Hb.T00;
-    H11.block<1, 3>(3, 4) = (p0 - q0).transpose();
-    H11(3, 7) = Hb.T01;
-    H11.block<1, 3>(3, 8) = q0.transpose();
-    H11.block<3, 3>(4, 4) = A - B - B.transpose() + C;
-    H11.block<3, 1>(4, 7) = p1 - q1;
-    H11.block<3, 3>(4, 8) = B - C;
-    H11(7, 7) = Hb.T11;
-    H11.block<1, 3>(7, 8) = q1.transpose();
-    H11.block<3, 3>(8, 8) = C;
   }
   if (e_bend) *e_bend = Eb;
   if (e_twist) *e_twist = Et;
@@ -606,26 +644,28 @@ struct BendHess {
 }
 
 // Runs every element whose dof block reaches dof `first_dof` or beyond (all of them for
-// first_dof = 0); sink(base, size, G, H) receives local blocks (of H only the upper
-// triangle is read). Stretch element k covers dofs 4k … 4k+6, bending/twist element i
-// covers 4(i−1) … 4i+6.
+// first_dof = 0); sink(base, G, H) receives the local gradient and, if `hess`, the local
+// Hessian (emit_local_hessian), else null. Stretch element k covers dofs 4k … 4k+6,
+// bending/twist element i covers 4(i−1) … 4i+6.
 template <class Sink>
 RodEnergy for_each_element(const RodModel& m, const RodState& s, const EdgeGeom& g, bool hess, Sink&& sink,
                            int first_dof = 0) {
   RodEnergy E;
   Vec11 G;
-  Mat11 H;
+  LocalHess H;
   // Stretch element k (edge k) rides with the bending element at node k + 1, and the last
   // edge also with the last one (node N−2), so that every block is scattered once.
   const int k0 = std::max(0, (first_dof - 6 + 3) / 4);  // smallest k with 4k + 6 ≥ first_dof
   for (int i = std::max(1, k0); i + 1 < m.n_nodes; ++i) {
     double eb = 0.0, et = 0.0;
-    bend_twist_element(m, s, g, i, hess, G, H, &eb, &et);
+    bend_twist_element(m, s, g, i, hess, G, H.b, &eb, &et);
     E.bend += eb;
     E.twist += et;
-    if (i - 1 >= k0) E.stretch += add_stretch_element(m, g, i - 1, hess, G, H, 0);
-    if (i + 2 == m.n_nodes) E.stretch += add_stretch_element(m, g, i, hess, G, H, 4);
-    sink(4 * (i - 1), 11, G, H);
+    H.stretch[0] = i - 1 >= k0;
+    H.stretch[1] = i + 2 == m.n_nodes;
+    if (H.stretch[0]) E.stretch += add_stretch_element(m, g, i - 1, hess, G, H.He[0], 0);
+    if (H.stretch[1]) E.stretch += add_stretch_element(m, g, i, hess, G, H.He[1], 4);
+    sink(4 * (i - 1), G, hess ? &H : nullptr);
   }
   return E;
 }
@@ -642,7 +682,7 @@ struct LocalEdges {
 RodEnergy rod_energy(const RodModel& m, const RodState& s) {
   LocalEdges le(static_cast<size_t>(m.n_edges()));
   compute_edges(s, le.e, le.t, le.m1, le.m2, le.len);
-  return for_each_element(m, s, le.geom(), false, [](int, int, const Vec11&, const Mat11&) {});
+  return for_each_element(m, s, le.geom(), false, [](int, const Vec11&, const LocalHess*) {});
 }
 
 double rod_kinetic_energy(const RodModel& m, const RodState& s) {
@@ -656,8 +696,8 @@ void rod_gradient(const RodModel& m, const RodState& s, std::span<double> grad) 
   LocalEdges le(static_cast<size_t>(m.n_edges()));
   compute_edges(s, le.e, le.t, le.m1, le.m2, le.len);
   std::fill(grad.begin(), grad.end(), 0.0);
-  for_each_element(m, s, le.geom(), false, [&](int base, int size, const Vec11& G, const Mat11&) {
-    for (int a = 0; a < size; ++a) grad[static_cast<size_t>(base + a)] += G(a);
+  for_each_element(m, s, le.geom(), false, [&](int base, const Vec11& G, const LocalHess*) {
+    for (int a = 0; a < 11; ++a) grad[static_cast<size_t>(base + a)] += G(a);
   });
 }
 
@@ -665,12 +705,11 @@ Eigen::MatrixXd rod_hessian_dense(const RodModel& m, const RodState& s) {
   LocalEdges le(static_cast<size_t>(m.n_edges()));
   compute_edges(s, le.e, le.t, le.m1, le.m2, le.len);
   Eigen::MatrixXd Hd = Eigen::MatrixXd::Zero(m.n_dofs(), m.n_dofs());
-  for_each_element(m, s, le.geom(), true, [&](int base, int size, const Vec11&, const Mat11& H) {
-    for (int c = 0; c < size; ++c)  // the elements write the upper triangle
-      for (int r = 0; r <= c; ++r) {
-        Hd(base + r, base + c) += H(r, c);
-        if (r != c) Hd(base + c, base + r) += H(r, c);
-      }
+  for_each_element(m, s, le.geom(), true, [&](int base, const Vec11&, const LocalHess* H) {
+    emit_local_hessian(*H, [&](int r, int c, double v) {  // the upper triangle, mirrored
+      Hd(base + r, base + c) += v;
+      if (r != c) Hd(base + c, base + r) += v;
+    });
   });
   return Hd;
 }
@@ -846,36 +885,26 @@ void restore(RodState& s) {
   s.input = w.binput;
 }
 
-// Adds a local gradient G and Hessian H over dofs base … base+S−1 into the global
+// Adds a local gradient G and Hessian H over dofs base … base+10 into the global
 // gradient and the upper band `band` (A's value array, through the precomputed column
-// offsets). The column loop is unrolled at compile time (column b adds the b + 1
-// contiguous entries H(0 … b, b), a fixed-length loop g++ turns into SSE2 pairs; the
-// variable-length loop it replaces ran at ≈ 8.5 instructions per entry, measured with
-// callgrind). The same additions in the same order as before: bit-identical.
+// offsets), entry by entry as emit_local_hessian produces them.
 // Local columns ≥ F (and gradient entries ≥ F) are stored, not added: the elements run in
 // order of their base 4(i−1), and the entries of local columns 7 … 10 (x_{i+1}, θ_i)
 // lie in no earlier element's block (element i−1 ends at dof 4i+2 = local 6), so these
 // are their first contributions; for the first element of the pass every entry is
 // (F = 0). Storing x where the band was zeroed and x added gives the same value
 // (0 + x = x), so the band and gradient need no zeroing.
-template <int B, bool Add>
-inline void scatter_column(double* __restrict col, const double* __restrict Hcol) {
-  for (int a = 0; a <= B; ++a) {
-    if constexpr (Add) col[a] += Hcol[a];
-    else col[a] = Hcol[a];
-  }
-}
-template <int F, int... B>
-inline void scatter_columns(double* band, const int* off, int base, const Mat11& H,
-                            std::integer_sequence<int, B...>) {
-  (scatter_column<B, (B < F)>(band + off[B] + base, H.data() + 11 * B), ...);
-}
 template <int F>
-inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11& G, const Mat11& H) {
+inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11& G, const LocalHess& H) {
   double* grad = w.grad.data() + base;
   for (int a = 0; a < F; ++a) grad[a] += G(a);
   for (int a = F; a < 11; ++a) grad[a] = G(a);
-  scatter_columns<F>(band, w.col_offset.data() + base, base, H, std::make_integer_sequence<int, 11>{});
+  double* col[11];
+  for (int c = 0; c < 11; ++c) col[c] = band + w.col_offset[static_cast<size_t>(base + c)] + base;
+  emit_local_hessian(H, [&](int r, int c, double v) {
+    if (c < F) col[c][r] += v;
+    else col[c][r] = v;
+  });
 }
 
 // Column c of the upper band in the H·qdot pass (substep): its entries col[0 … L−1] are
@@ -949,10 +978,9 @@ inline void hv_column_any(double* __restrict col, const double* __restrict q, do
   bool first_element = true;
   for_each_element(
       m, s, g, true,
-      [&](int base, int size, const Vec11& G, const Mat11& H) {
-        (void)size;  // always 11: stretch rides with the bending elements
-        if (first_element) scatter_element<0>(w, Ax, base, G, H);
-        else scatter_element<7>(w, Ax, base, G, H);
+      [&](int base, const Vec11& G, const LocalHess* H) {
+        if (first_element) scatter_element<0>(w, Ax, base, G, *H);
+        else scatter_element<7>(w, Ax, base, G, *H);
         first_element = false;
       },
       kfree);
