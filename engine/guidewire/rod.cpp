@@ -910,10 +910,11 @@ inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11
 // Column c of the upper band in the H·qdot pass (substep): its entries col[0 … L−1] are
 // rows r0 … c−1 and col[L] is the diagonal (q, Hv offset to r0 likewise). Adds H(r, c) q_c
 // to Hv_r (r < c), stores Hv_c = Σ_r H(r, c) q_r (summed from r0 up, then the diagonal)
-// and scales the column by cH. A fixed height L lets g++ unroll it and pair the
+// and scales the column by cH, adding `diag` (the mass term) to its diagonal. A fixed height L lets g++ unroll it and pair the
 // independent updates; the sum keeps its order (bit-identical to the loop).
 template <size_t L>
-inline void hv_column(double* __restrict col, const double* __restrict q, double* __restrict Hv, double cH) {
+inline void hv_column(double* __restrict col, const double* __restrict q, double* __restrict Hv, double cH,
+                      double diag) {
   const double qc = q[L];
   double acc = 0.0;
 #pragma GCC unroll 16
@@ -924,10 +925,10 @@ inline void hv_column(double* __restrict col, const double* __restrict q, double
     col[r] = cH * hrc;
   }
   Hv[L] = acc + col[L] * qc;
-  col[L] *= cH;
+  col[L] = col[L] * cH + diag;
 }
 inline void hv_column_any(double* __restrict col, const double* __restrict q, double* __restrict Hv, double cH,
-                          size_t L) {
+                          double diag, size_t L) {
   const double qc = q[L];
   double acc = 0.0;
   for (size_t r = 0; r < L; ++r) {
@@ -937,7 +938,7 @@ inline void hv_column_any(double* __restrict col, const double* __restrict q, do
     col[r] = cH * hrc;
   }
   Hv[L] = acc + col[L] * qc;
-  col[L] *= cH;
+  col[L] = col[L] * cH + diag;
 }
 
 // One implicit-Euler substep of size h towards the (already clamped) command `in`.
@@ -996,23 +997,24 @@ inline void hv_column_any(double* __restrict col, const double* __restrict q, do
   {
     const double* q = w.qdot.data();
     double* Hv = w.Hv.data();
+    const double cM = 1.0 + h * m.alpha;
     for (size_t c = kf; c < n; ++c) {
       const size_t r0 = static_cast<size_t>(w.col_first_row[c]);
       double* col = Ax + w.col_offset[c];  // entry (r, c) at col[r]
+      const double dm = cM * w.mdiag[c];
       switch (c - r0) {  // the profile's column heights (8–11 entries), unrolled
-        case 7: hv_column<7>(col + r0, q + r0, Hv + r0, cH); break;
-        case 8: hv_column<8>(col + r0, q + r0, Hv + r0, cH); break;
-        case 9: hv_column<9>(col + r0, q + r0, Hv + r0, cH); break;
-        case 10: hv_column<10>(col + r0, q + r0, Hv + r0, cH); break;
-        default: hv_column_any(col + r0, q + r0, Hv + r0, cH, c - r0); break;
+        case 7: hv_column<7>(col + r0, q + r0, Hv + r0, cH, dm); break;
+        case 8: hv_column<8>(col + r0, q + r0, Hv + r0, cH, dm); break;
+        case 9: hv_column<9>(col + r0, q + r0, Hv + r0, cH, dm); break;
+        case 10: hv_column<10>(col + r0, q + r0, Hv + r0, cH, dm); break;
+        default: hv_column_any(col + r0, q + r0, Hv + r0, cH, dm, c - r0); break;
       }
     }
   }
 
   double* b = static_cast<double*>(w.B->x);
-  for (size_t r = kf; r < n; ++r) {
+  for (size_t r = kf; r < n; ++r) {  // (the mass term of A's diagonal was added by the pass above)
     const double mr = w.mdiag[r];
-    Ax[w.index(static_cast<int>(r), static_cast<int>(r))] += (1.0 + h * m.alpha) * mr;
     // f = −∇E − αMv − βHv;  rhs = h (f + h ∂f/∂x v) = h (f − h H v)
     b[r] = h * (-w.grad[r] - m.alpha * mr * w.qdot[r] - (m.beta + h) * w.Hv[r]);
   }
@@ -1023,15 +1025,21 @@ inline void hv_column_any(double* __restrict col, const double* __restrict q, do
     b[4 * k + 3] -= h * c * s.omega[k];
   }
   if (contacts && contacts->force.size() == N) {
+    const double hh2 = h * h * 0.5;
     for (size_t k = 0; k < N; ++k) {
       const Vec3& f = contacts->force[k];
       const Mat3& K = contacts->stiffness[k];
       const Vec3 Kv = K * s.v[k];
       const int base = static_cast<int>(4 * k);
       const bool node_free = k >= static_cast<size_t>(held);  // else its rows are prescribed
-      for (int a = 0; a < 3 && node_free; ++a) {
-        b[4 * k + static_cast<size_t>(a)] += h * (f(a) - h * Kv(a));
-        for (int c = a; c < 3; ++c) Ax[w.index(base + a, base + c)] += h * h * 0.5 * (K(a, c) + K(c, a));
+      if (node_free) {
+        for (int a = 0; a < 3; ++a) b[4 * k + static_cast<size_t>(a)] += h * (f(a) - h * Kv(a));
+#pragma GCC unroll 3
+        for (int c = 0; c < 3; ++c) {
+          double* col = Ax + w.index(base, base + c);  // entries (base + a, base + c) at col[a]
+#pragma GCC unroll 3
+          for (int a = 0; a <= c; ++a) col[a] += hh2 * (K(a, c) + K(c, a));
+        }
       }
       const Vec3& nrm = contacts->normal[k];
       if (m.friction_mu > 0.0 && nrm.squaredNorm() > 0.0) {
