@@ -6,6 +6,7 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <string>
 #include <utility>
 
@@ -1121,16 +1122,16 @@ inline void hv_column_any(double* __restrict col, const double* __restrict q, do
     double beta[2] = {0.0, 0.0};
     if (kf < n) cholmod_rowfac(w.A, nullptr, beta, kf, n, L, &w.cc);
     if (w.cc.status != CHOLMOD_OK && w.cc.status != CHOLMOD_NOT_POSDEF) return false;
+    constexpr double kMaxFinite = std::numeric_limits<double>::max();
     for (size_t j = kf; j < n; ++j) {
       const double dj = Lx[Lp[j]];
-      if (!(dj > 0.0) || !std::isfinite(dj)) return false;
+      if (!(dj > 0.0 && dj <= kMaxFinite)) return false;  // positive and finite (NaN fails both)
     }
   }
   if (!solve(w)) return false;
   double* dv = static_cast<double*>(w.X->x);
   std::copy(w.dv_fixed.begin(), w.dv_fixed.begin() + static_cast<std::ptrdiff_t>(kf), dv);
-  for (size_t r = 0; r < n; ++r)
-    if (!std::isfinite(dv[r])) return false;
+  // (A non-finite Δv makes v or ω non-finite, which the check at the end rejects.)
 
   // (Δv) => (v, ω, x, θ); prescribed dofs land exactly on their targets.
   for (size_t k = 0; k < N; ++k) {
