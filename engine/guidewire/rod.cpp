@@ -900,11 +900,12 @@ inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11
   double* grad = w.grad.data() + base;
   for (int a = 0; a < F; ++a) grad[a] += G(a);
   for (int a = F; a < 11; ++a) grad[a] = G(a);
-  double* col[11];
-  for (int c = 0; c < 11; ++c) col[c] = band + w.col_offset[static_cast<size_t>(base + c)] + base;
+  const int* off = w.col_offset.data() + base;  // entry (base + r, base + c) at band[off[c] + base + r]
+  double* bb = band + base;
   emit_local_hessian(H, [&](int r, int c, double v) {
-    if (c < F) col[c][r] += v;
-    else col[c][r] = v;
+    double* e = bb + off[c] + r;
+    if (c < F) *e += v;
+    else *e = v;
   });
 }
 
