@@ -22,18 +22,18 @@ constexpr double kMaxElasticStrain = 0.01;  // ε_y of the plausible motion (rod
 
 // Speed (issue 3 benchmark): the element kernels, the frame update and the substep are
 // marked [[gnu::flatten]] because g++ 12 -O2 leaves many of the small fixed-size Eigen
-// kernels they use out of line (measured: ≈ 18 % of the step was call overhead), and the
-// 3 × 3 outer products are written out (outer_add, sym1_add, sym2_add) because it also
-// leaves Eigen's outer-product loops rolled (measured: half of the bending element's
-// time). The bending/twist element accumulates its Hessian as 3 × 3 blocks and writes
-// only the upper triangle; terms that vanish identically at the anchored frame are not
-// computed; each stretch element rides with a bending element, so every 11-dof block is
-// scattered once, from its 3 × 3 blocks straight into A's value array (emit_local_hessian:
-// no 11 × 11 array in between), each entry's first contribution stored rather than added
-// to a zeroed band. One pass over the free columns forms
-// H·v and scales H into A. The system is assembled over the profile of the element
-// blocks, and only its part beyond the sheath-held dof prefix is computed and factorised
-// (substep); the solve takes one right-hand-side column.
+// kernels they use out of line (measured: ≈ 18 % of the step was call overhead). The
+// bending/twist element's derivatives are regrouped into few products (bend_twist_element:
+// the Gauss–Newton part as J_kᵀ M J_l with M = Σ c_j (I − t_j t_jᵀ), every twist term but
+// one as sym(κb_g, ·)), and each 3 × 3 block of its Hessian is written once, entry by
+// entry (g++ -O2 leaves Eigen's 3 × 3 outer-product loops rolled); terms that vanish
+// identically at the anchored frame are not computed. Each stretch element rides with a
+// bending element, so every 11-dof block is scattered once, from its 3 × 3 blocks straight
+// into A's value array (emit_local_hessian: no 11 × 11 array in between), each entry's
+// first contribution stored rather than added to a zeroed band. One pass over the free
+// columns forms H·v and scales H into A. The system is assembled over the profile of the
+// element blocks, and only its part beyond the sheath-held dof prefix is computed and
+// factorised (substep); the solve takes one right-hand-side column.
 
 using Vec11 = Eigen::Matrix<double, 11, 1>;
 
@@ -46,20 +46,7 @@ Vec3 parallel_transport(const Vec3& a, const Vec3& b, const Vec3& v) {
   return c * v + w.cross(v) + (w.dot(v) / (1.0 + c)) * w;
 }
 
-// M ± a bᵀ, written out (g++ 12 -O2 leaves Eigen's 3 × 3 outer-product loops rolled;
-// measured: the bending element spent most of its time in that loop overhead).
-inline void outer_add(Mat3& M, const Vec3& a, const Vec3& b) {
-  M(0, 0) += a(0) * b(0); M(0, 1) += a(0) * b(1); M(0, 2) += a(0) * b(2);
-  M(1, 0) += a(1) * b(0); M(1, 1) += a(1) * b(1); M(1, 2) += a(1) * b(2);
-  M(2, 0) += a(2) * b(0); M(2, 1) += a(2) * b(1); M(2, 2) += a(2) * b(2);
-}
-inline void outer_sub(Mat3& M, const Vec3& a, const Vec3& b) {
-  M(0, 0) -= a(0) * b(0); M(0, 1) -= a(0) * b(1); M(0, 2) -= a(0) * b(2);
-  M(1, 0) -= a(1) * b(0); M(1, 1) -= a(1) * b(1); M(1, 2) -= a(1) * b(2);
-  M(2, 0) -= a(2) * b(0); M(2, 1) -= a(2) * b(1); M(2, 2) -= a(2) * b(2);
-}
-
-// Symmetric M += s a aᵀ and M += a bᵀ + b aᵀ (6 distinct entries each).
+// Symmetric M += s a aᵀ (6 distinct entries); sym_mirror copies the upper triangle down.
 inline void sym1_add(Mat3& M, double sc, const Vec3& a) {
   const Vec3 b = sc * a;
   const double m00 = b(0) * a(0), m01 = b(0) * a(1), m02 = b(0) * a(2);
@@ -73,40 +60,6 @@ inline void sym1_add(Mat3& M, double sc, const Vec3& a) {
   M(2, 0) += m02;
   M(1, 2) += m12;
   M(2, 1) += m12;
-}
-inline void sym2_add(Mat3& M, const Vec3& a, const Vec3& b) {
-  const double m00 = 2.0 * a(0) * b(0), m11 = 2.0 * a(1) * b(1), m22 = 2.0 * a(2) * b(2);
-  const double m01 = a(0) * b(1) + b(0) * a(1), m02 = a(0) * b(2) + b(0) * a(2), m12 = a(1) * b(2) + b(1) * a(2);
-  M(0, 0) += m00;
-  M(1, 1) += m11;
-  M(2, 2) += m22;
-  M(0, 1) += m01;
-  M(1, 0) += m01;
-  M(0, 2) += m02;
-  M(2, 0) += m02;
-  M(1, 2) += m12;
-  M(2, 1) += m12;
-}
-
-// The same on the upper triangle only (M(r, c), r ≤ c), for the symmetric blocks E00 and
-// E11 of the bending element, whose lower triangle is mirrored once at the end
-// (sym_mirror): the same sums, so the same bits, with 3 fewer updates per call.
-inline void sym1_add_upper(Mat3& M, double sc, const Vec3& a) {
-  const Vec3 b = sc * a;
-  M(0, 0) += b(0) * a(0);
-  M(1, 1) += b(1) * a(1);
-  M(2, 2) += b(2) * a(2);
-  M(0, 1) += b(0) * a(1);
-  M(0, 2) += b(0) * a(2);
-  M(1, 2) += b(1) * a(2);
-}
-inline void sym2_add_upper(Mat3& M, const Vec3& a, const Vec3& b) {
-  M(0, 0) += 2.0 * a(0) * b(0);
-  M(1, 1) += 2.0 * a(1) * b(1);
-  M(2, 2) += 2.0 * a(2) * b(2);
-  M(0, 1) += a(0) * b(1) + b(0) * a(1);
-  M(0, 2) += a(0) * b(2) + b(0) * a(2);
-  M(1, 2) += a(1) * b(2) + b(1) * a(2);
 }
 inline void sym_mirror(Mat3& M) {
   M(1, 0) = M(0, 1);
@@ -357,7 +310,20 @@ struct EdgeGeom {
 //   κb·∂²u/∂e∂θ = −a×((a×u)×κb)/ℓ.
 // κb = 2 (e0×e1)/D, D = |ē0||ē1| + e0·e1: ∂κb/∂e0 = (−2[e1]× − κb e1ᵀ)/D,
 // ∂κb/∂e1 = (2[e0]× − κb e0ᵀ)/D, and w·∂²κb = ∂²(N/D) with N = 2 w·(e0×e1), D bilinear
-// (quotient rule twice).
+// (quotient rule twice). At the anchor u ⊥ a and κb ⊥ t0, t1, so g = 0, the transport term
+// (∂u/∂e)ᵀκb and κb·∂²u/∂e∂θ vanish, and with J_k = ∂κb/∂e_k, c_j = EI_j/l̄,
+// r_c = f_c − ω̄_c, w_j = c_j Σ_c r_c u_c (u_c over edge j) and w = Σ_j w_j:
+//   ∂E/∂e_k = J_kᵀ w,  ∂E/∂θ_j = c_j (r_0 f_1 − r_1 f_0);
+//   Gauss–Newton part Σ_j c_j Σ_c J_kᵀu_c u_cᵀJ_l = J_kᵀ M J_l, M = Σ_j c_j (I − t_j t_jᵀ)
+//     (u_0, u_1, t_j orthonormal), and since J_0ᵀt_0 = −κb/ℓ0, J_1ᵀt_1 = −κb/ℓ1,
+//     J_0ᵀt_1 = J_1ᵀt_0 = 0: = C J_kᵀJ_l − δ_kl (c_k/ℓ_k²) κb κbᵀ, C = c_0 + c_1;
+//   the own-edge cross terms (κb w_jᵀ + w_j κbᵀ)/ℓ_j² and κb·∂²u/∂e_j² (with p = κb×a,
+//     q = w_j×a in the plane ⊥ a: ½(p qᵀ + q pᵀ) = (κb·w_j)(I − a aᵀ) − ½(κb w_jᵀ + w_j κbᵀ))
+//     add up to ½ (κb w_jᵀ + w_j κbᵀ)/ℓ_j²;
+//   ∂²E/∂e_k∂θ_j = J_kᵀ(c_j Σ_c (κb·(a×u_c)) u_c + a×w_j) = J_kᵀ c_j (ω̄_1 u_0 − ω̄_0 u_1);
+//   ∂²E/∂θ_j² = c_j (f_0² + f_1²) − κb·w_j = c_j (f_0 ω̄_0 + f_1 ω̄_1), ∂²E/∂θ0∂θ1 = 0
+// (ω̄ = κ_release κ̄). These are the same derivatives term by term as before 2026-12-21,
+// regrouped: rod_hessian_dense agrees with the term-by-term form to 2e-16 relative.
 // Twist (Bergou 2008 §4.2.2, 2010 appendix): E = GJ m²/l̄, m = θ1 − θ0 + m_ref with
 // ∂m_ref/∂e_j = κb_g/(2|e_j|), κb_g = 2 t0×t1/(1 + t0·t1). Its Hessian is the symmetric
 // part of the derivative of that gradient (the antisymmetric rest is the holonomy of
@@ -444,189 +410,160 @@ inline void emit_local_hessian(const LocalHess& L, Put&& put) {
   const Vec3& e1 = (*g.e)[ii];
   const double lb0 = m.rest_length[ii - 1], lb1 = m.rest_length[ii];
   const double lbar = lb0 + lb1;
-  const double D = lb0 * lb1 + e0.dot(e1);
+  const double d01 = e0.dot(e1);
+  const double D = lb0 * lb1 + d01;
   const double iD = 1.0 / D;
   const Vec3 kb = (2.0 * iD) * e0.cross(e1);
-
-  Vec3 g0 = Vec3::Zero(), g1 = Vec3::Zero();  // ∂E/∂e0, ∂E/∂e1
-  double gt[2] = {0.0, 0.0};                  // ∂E/∂θ0, ∂E/∂θ1
-  if (hess) {
-    Hb.E00.setZero();
-    Hb.E01.setZero();
-    Hb.E11.setZero();
-    for (auto& row : Hb.P)
-      for (auto& p : row) p.setZero();
-    Hb.T00 = Hb.T01 = Hb.T11 = 0.0;
-  }
-  Vec3 wsum = Vec3::Zero();
-  double Eb = 0.0;
   const double kr = s.kappa_release[ii];
+  const double wb0 = kr * m.kappa_bar[ii](0), wb1 = kr * m.kappa_bar[ii](1);  // ω̄ in effect
+
+  double gt[2] = {0.0, 0.0};  // ∂E/∂θ0, ∂E/∂θ1
+  Vec3 wj[2];                 // w_j
+  Vec3 vP[2];                 // ∂²E/∂e_k∂θ_j = J_kᵀ vP_j (bending)
+  double Eb = 0.0;
+  const double cj[2] = {m.EI[ii - 1] / lbar, m.EI[ii] / lbar};  // c_j = EI_j/l̄
   for (int j = 0; j < 2; ++j) {
     const size_t ej = ii - 1 + static_cast<size_t>(j);
-    const Vec3& a = (*g.t)[ej];
-    const double l = (*g.len)[ej];
-    const double il = 1.0 / l;
-    const double c = m.EI[ej] / lbar;
-    // Directors u_0 = m2, u_1 = −m1 and f_c = κb·u_c. Since (m1, m2, t) is right-handed,
-    // κb·∂u_c/∂θ_j = κb·(a×u_c) = (f_1, −f_0)_c. The transport term (∂u/∂e_j)ᵀκb =
-    // −a×(u×κb)/ℓ = (κb (a·u) − u (a·κb))/ℓ vanishes at the anchor (u ⊥ a, κb ⊥ t0, t1),
-    // so ∇_e f_c = ((∂κb/∂e0)ᵀu_c, (∂κb/∂e1)ᵀu_c) = ((2 e1×u_c − f_c e1)/D, (2 u_c×e0 − f_c e0)/D).
-    // On edge j itself e_j = ℓ a, and a×u_0 = u_1, a×u_1 = −u_0: for j = 0, u_0×e0 = −ℓ u_1 and
-    // u_1×e0 = ℓ u_0; for j = 1, e1×u_0 = ℓ u_1 and e1×u_1 = −ℓ u_0.
+    const double c = cj[j];
+    // Directors u_0 = m2, u_1 = −m1 and f_c = κb·u_c; κb·∂u_c/∂θ_j = κb·(a×u_c) = (f_1, −f_0)_c
+    // ((m1, m2, t) right-handed).
     const Vec3 u0 = (*g.m2)[ej], u1 = -(*g.m1)[ej];
     const double f0 = kb.dot(u0), f1 = kb.dot(u1);
-    const double r0 = f0 - kr * m.kappa_bar[ii](0), r1 = f1 - kr * m.kappa_bar[ii](1);
+    const double r0 = f0 - wb0, r1 = f1 - wb1;
     Eb += 0.5 * c * (r0 * r0 + r1 * r1);
-    const double l2 = 2.0 * l;
-    Vec3 ga0, gb0, ga1, gb1;
-    if (j == 0) {
-      ga0 = iD * (2.0 * e1.cross(u0) - f0 * e1);
-      ga1 = iD * (2.0 * e1.cross(u1) - f1 * e1);
-      gb0 = iD * (-l2 * u1 - f0 * e0);
-      gb1 = iD * (l2 * u0 - f1 * e0);
-    } else {
-      ga0 = iD * (l2 * u1 - f0 * e1);
-      ga1 = iD * (-l2 * u0 - f1 * e1);
-      gb0 = iD * (2.0 * u0.cross(e0) - f0 * e0);
-      gb1 = iD * (2.0 * u1.cross(e0) - f1 * e0);
-    }
-    const double gth0 = f1, gth1 = -f0;
     const double cr0 = c * r0, cr1 = c * r1;
-    g0 += cr0 * ga0 + cr1 * ga1;
-    g1 += cr0 * gb0 + cr1 * gb1;
-    gt[j] += cr0 * gth0 + cr1 * gth1;
+    gt[j] += cr0 * f1 + cr1 * (-f0);
+    wj[j] = cr0 * u0 + cr1 * u1;
     if (!hess) continue;
-    // Gauss–Newton part Σ_c c ∇f_c ∇f_cᵀ.
-    const Vec3 cga0 = c * ga0, cga1 = c * ga1, cgb0 = c * gb0, cgb1 = c * gb1;
-    sym1_add_upper(Hb.E00, c, ga0);
-    sym1_add_upper(Hb.E00, c, ga1);
-    outer_add(Hb.E01, cga0, gb0);
-    outer_add(Hb.E01, cga1, gb1);
-    sym1_add_upper(Hb.E11, c, gb0);
-    sym1_add_upper(Hb.E11, c, gb1);
-    Hb.P[0][j] += gth0 * cga0 + gth1 * cga1;
-    Hb.P[1][j] += gth0 * cgb0 + gth1 * cgb1;
-    (j == 0 ? Hb.T00 : Hb.T11) += c * (gth0 * gth0 + gth1 * gth1);
-    // Every remaining term is linear in u, so both components are done at once with
-    // u → w_j = Σ_c c r_c u_c (the weights c r folded in); w_j ⊥ a.
-    const Vec3 w = cr0 * u0 + cr1 * u1;
-    wsum += w;
-    // Cross terms J_κᵀ J_u + J_uᵀ J_κ: with Σ c r ∂u/∂e_j = ((w·a) I − a wᵀ)/ℓ and w·a = 0,
-    // X_k = (∂κb/∂e_k)ᵀ(−a wᵀ/ℓ) = −(2/(Dℓ)) (e1×a, a×e0)_k wᵀ (κb·a = 0). With a = e_j/ℓ the
-    // other edge's term vanishes and the own one is (e0×e1 = D κb/2) X_j = κb wᵀ/ℓ²:
-    // the diagonal block gets X_j + X_jᵀ, the off-diagonal block nothing.
-    const double il2 = il * il;
-    Mat3& Ejj = j == 0 ? Hb.E00 : Hb.E11;
-    sym2_add_upper(Ejj, il2 * kb, w);
-    // Σ c r ∂u/∂θ_j = a×w = cr0 u_1 − cr1 u_0, and (∂κb/∂e_j)ᵀ(a×w) on the own edge:
-    // (a×w)×e0 = ℓ w for j = 0, e1×(a×w) = −ℓ w for j = 1 (w ⊥ a).
-    const Vec3 au = cr0 * u1 - cr1 * u0;
-    const double kau = kb.dot(au);
-    if (j == 0) {
-      Hb.P[0][0] += iD * (2.0 * e1.cross(au) - kau * e1);
-      Hb.P[1][0] += iD * (l2 * w - kau * e0);
-    } else {
-      Hb.P[0][1] += iD * (-l2 * w - kau * e1);
-      Hb.P[1][1] += iD * (2.0 * au.cross(e0) - kau * e0);
-    }
-    // κb·∂²u/∂e_j² = (a gᵀ + g aᵀ + ½(p qᵀ + q pᵀ) − (κb·w)(I − a aᵀ))/ℓ² with
-    // g = a×(w×κb) = 0 (as above), p = κb × a, q = w × a ([a]×ᵀ(sym(κb wᵀ) − (κb·w) I)[a]×).
-    // κb·∂²u/∂e_j∂θ_j = −a×((a×w)×κb)/ℓ vanishes likewise; κb·∂²u/∂θ_j² = −κb·w.
-    const Vec3 pk = kb.cross(a), qu = -au;  // q = w × a
-    const double fu = kb.dot(w);
-    sym2_add_upper(Ejj, (0.5 * il2) * pk, qu);
-    sym1_add_upper(Ejj, il2 * fu, a);
-    Ejj.diagonal().array() -= il2 * fu;
-    (j == 0 ? Hb.T00 : Hb.T11) -= fu;
+    vP[j] = (c * wb1) * u0 - (c * wb0) * u1;
+    (j == 0 ? Hb.T00 : Hb.T11) = c * (f0 * wb0 + f1 * wb1);
   }
-  if (hess) {
-    // w·∂²κb over (e0, e1): HN/D − (gN gDᵀ + gD gNᵀ)/D² − (N/D²) HD + (2N/D³) gD gDᵀ with
-    // gN = 2 (e1×w, w×e0), gD = (e1, e0), HN = 2 [[0, −[w]×], [[w]×, 0]], HD = [[0, I], [I, 0]].
-    const Vec3& w = wsum;
-    const Vec3 gN0 = 2.0 * e1.cross(w), gN1 = 2.0 * w.cross(e0);
-    const double N = D * w.dot(kb);  // 2 w·(e0×e1)
-    const double iD2 = iD * iD, al = 2.0 * N * iD2 * iD;
-    const Vec3 rk0 = al * e1 - iD2 * gN0;
-    const Vec3 ie1 = iD2 * e1;
-    sym1_add_upper(Hb.E00, al, e1);
-    sym2_add_upper(Hb.E00, -iD2 * gN0, e1);
-    outer_add(Hb.E01, rk0, e0);
-    outer_sub(Hb.E01, ie1, gN1);
-    const Vec3 sw = (2.0 * iD) * w;  // −(2/D)[w]×
-    Hb.E01(0, 1) += sw.z();
-    Hb.E01(0, 2) -= sw.y();
-    Hb.E01(1, 0) -= sw.z();
-    Hb.E01(1, 2) += sw.x();
-    Hb.E01(2, 0) += sw.y();
-    Hb.E01(2, 1) -= sw.x();
-    Hb.E01.diagonal().array() -= N * iD2;
-    sym1_add_upper(Hb.E11, al, e0);
-    sym2_add_upper(Hb.E11, -iD2 * gN1, e0);
-  }
+  // ∂E/∂e_k = J_kᵀ w, w = Σ_j w_j: J_0ᵀ w = (2 e1×w − (κb·w) e1)/D, J_1ᵀ w = (2 w×e0 − (κb·w) e0)/D.
+  const Vec3 w = wj[0] + wj[1];
+  const Vec3 gN0 = 2.0 * e1.cross(w), gN1 = 2.0 * w.cross(e0);  // gN of w·∂²κb below
+  const double fw = kb.dot(w);
+  Vec3 g0 = iD * (gN0 - fw * e1), g1 = iD * (gN1 - fw * e0);  // ∂E/∂e0, ∂E/∂e1
 
   // Twist.
-  double Et = 0.0;
-  {
-    const Vec3& t0 = (*g.t)[ii - 1];
-    const Vec3& t1 = (*g.t)[ii];
-    const double l0 = (*g.len)[ii - 1], l1 = (*g.len)[ii];
-    const double chi = 1.0 + t0.dot(t1);
-    const double ichi = 1.0 / chi, il0 = 1.0 / l0, il1 = 1.0 / l1;
-    const Vec3 t0xt1 = t0.cross(t1);
-    const Vec3 kbg = (2.0 * ichi) * t0xt1;
-    const double GJ = 0.5 * (m.GJ[ii - 1] + m.GJ[ii]);
-    const double mt = s.theta[ii] - s.theta[ii - 1] + s.ref_twist[ii];
-    const double c = 2.0 * GJ / lbar;
-    Et = GJ * mt * mt / lbar;
-    // ∇m = (κb_g/(2ℓ0), κb_g/(2ℓ1), −1, 1)
-    const double cm = c * mt;
-    g0 += (cm * 0.5 * il0) * kbg;
-    g1 += (cm * 0.5 * il1) * kbg;
-    gt[0] -= cm;
-    gt[1] += cm;
-    if (hess) {
-      // Gauss–Newton part c ∇m ∇mᵀ.
-      const Vec3 h0 = (0.5 * il0) * kbg, h1 = (0.5 * il1) * kbg;
-      const Vec3 ch0 = c * h0, ch1 = c * h1;
-      sym1_add_upper(Hb.E00, c, h0);
-      outer_add(Hb.E01, ch0, h1);
-      sym1_add_upper(Hb.E11, c, h1);
-      Hb.P[0][0] -= ch0;
-      Hb.P[0][1] += ch0;
-      Hb.P[1][0] -= ch1;
-      Hb.P[1][1] += ch1;
-      Hb.T00 += c;
-      Hb.T01 -= c;
-      Hb.T11 += c;
-      // c m sym(∂²m): with P_j = I − t_j t_jᵀ, ∂κb_g/∂e0 = dkg0 = (−2 [t1]× P0 − κb_g t1ᵀ P0)/(χ ℓ0)
-      // = s0 (−2 [t1]× + 2 (t1×t0) t0ᵀ − κb_g v0ᵀ), s0 = 1/(χ ℓ0), v0 = t1 − (t0·t1) t0, and
-      // dkg1 = s1 (2 [t0]× + 2 (t1×t0) t1ᵀ − κb_g v1ᵀ), v1 = t0 − (t0·t1) t1;
-      // J = ∂(∇_e m)/∂e = [[dkg0/(2ℓ0) − κb_g t0ᵀ/(2ℓ0²), dkg1/(2ℓ0)],
-      //                    [dkg0/(2ℓ1), dkg1/(2ℓ1) − κb_g t1ᵀ/(2ℓ1²)]], added as ½ c m (J + Jᵀ).
-      // In the diagonal blocks the skew parts cancel; the off-diagonal block is
-      // ½ c m (dkg1/(2ℓ0) + dkg0ᵀ/(2ℓ1)) with s1/ℓ0 = s0/ℓ1 = q = 1/(χ ℓ0 ℓ1).
-      const double c01 = t0.dot(t1);
-      const Vec3 t1xt0 = -t0xt1;
-      const Vec3 v0 = t1 - c01 * t0, v1 = t0 - c01 * t1;
-      const double s0 = ichi * il0, s1 = ichi * il1, q = ichi * il0 * il1;
-      const double sh = cm * 0.5;
-      sym2_add_upper(Hb.E00, (sh * il0 * s0) * t1xt0 - (sh * 0.5 * il0 * il0) * kbg, t0);
-      sym2_add_upper(Hb.E00, (-sh * 0.5 * il0 * s0) * kbg, v0);
-      sym2_add_upper(Hb.E11, (sh * il1 * s1) * t1xt0 - (sh * 0.5 * il1 * il1) * kbg, t1);
-      sym2_add_upper(Hb.E11, (-sh * 0.5 * il1 * s1) * kbg, v1);
-      const double sq = sh * q;
-      const Vec3 ts = sq * (t0 + t1);  // sq [t0 + t1]×
-      Hb.E01(0, 1) -= ts.z();
-      Hb.E01(0, 2) += ts.y();
-      Hb.E01(1, 0) += ts.z();
-      Hb.E01(1, 2) -= ts.x();
-      Hb.E01(2, 0) -= ts.y();
-      Hb.E01(2, 1) += ts.x();
-      outer_add(Hb.E01, sq * t1xt0, t1);
-      outer_add(Hb.E01, t0, sq * t1xt0);
-      outer_sub(Hb.E01, (0.5 * sq) * kbg, v1);
-      outer_sub(Hb.E01, v0, (0.5 * sq) * kbg);
+  const Vec3& t0 = (*g.t)[ii - 1];
+  const Vec3& t1 = (*g.t)[ii];
+  const double l0 = (*g.len)[ii - 1], l1 = (*g.len)[ii];
+  const double c01 = t0.dot(t1);
+  const double chi = 1.0 + c01;
+  const double ichi = 1.0 / chi, il0 = 1.0 / l0, il1 = 1.0 / l1;
+  const Vec3 kbg = (2.0 * ichi) * t0.cross(t1);
+  const double GJ = 0.5 * (m.GJ[ii - 1] + m.GJ[ii]);
+  const double mt = s.theta[ii] - s.theta[ii - 1] + s.ref_twist[ii];
+  const double ct = 2.0 * GJ / lbar;
+  const double Et = GJ * mt * mt / lbar;
+  // ∇m = (κb_g/(2ℓ0), κb_g/(2ℓ1), −1, 1)
+  const double cm = ct * mt;
+  g0 += (cm * 0.5 * il0) * kbg;
+  g1 += (cm * 0.5 * il1) * kbg;
+  gt[0] -= cm;
+  gt[1] += cm;
+
+  if (hess) {
+    const double iD2 = iD * iD;
+    const Vec3 ch0 = (ct * 0.5 * il0) * kbg, ch1 = (ct * 0.5 * il1) * kbg;  // c ∂m/∂e_j
+    if (wb0 == 0.0 && wb1 == 0.0) {  // straight rest shape here (or inside the sheath): vP = 0
+      for (auto& row : Hb.P)
+        for (auto& p : row) p.setZero();
+    } else {
+      for (int j = 0; j < 2; ++j) {
+        const double kv = kb.dot(vP[j]);
+        Hb.P[0][j] = iD * (2.0 * e1.cross(vP[j]) - kv * e1);
+        Hb.P[1][j] = iD * (2.0 * vP[j].cross(e0) - kv * e0);
+      }
     }
+    Hb.P[0][0] -= ch0;
+    Hb.P[0][1] += ch0;
+    Hb.P[1][0] -= ch1;
+    Hb.P[1][1] += ch1;
+    Hb.T00 += ct;
+    Hb.T01 = -ct;
+    Hb.T11 += ct;
+    // Bending: Gauss–Newton part C J_kᵀJ_l − δ_kl (c_k/ℓ_k²) κb κbᵀ (see above) plus w·∂²κb plus
+    // ½ (κb w_jᵀ + w_j κbᵀ)/ℓ_j² on block jj, with
+    // J_0ᵀJ_0 = (4(|e1|² I − e1e1ᵀ) − 2 sym(e1×κb, e1) + |κb|² e1e1ᵀ)/D²,
+    // J_1ᵀJ_1 = (4(|e0|² I − e0e0ᵀ) + 2 sym(e0×κb, e0) + |κb|² e0e0ᵀ)/D²,
+    // J_0ᵀJ_1 = (4(e0e1ᵀ − (e0·e1) I) − 2 (e1×κb) e0ᵀ + 2 e1 (e0×κb)ᵀ + |κb|² e1e0ᵀ)/D²
+    // (sym(a, b) = a bᵀ + b aᵀ), and w·∂²κb = HN/D − (gN gDᵀ + gD gNᵀ)/D² − (N/D²) HD +
+    // (2N/D³) gD gDᵀ, gN = 2 (e1×w, w×e0), gD = (e1, e0), N = 2 w·(e0×e1) = D κb·w,
+    // HN = 2 [[0, −[w]×], [[w]×, 0]], HD = [[0, I], [I, 0]]. The sym(·, e1) terms of E00 add
+    // to sym(Z0, e1), Z0 = −e1×z, and those of E11 to sym(Z1, e0), Z1 = e0×z, with
+    // z = 2C κb/D² + 2 w/D².
+    const double C = cj[0] + cj[1];
+    const double N = D * fw;
+    const double aG = 4.0 * C * iD2, bG = 2.0 * C * iD2, cG = C * kb.squaredNorm() * iD2;
+    const double aW = 2.0 * N * iD2 * iD;
+    const double see = cG - aG + aW;  // coefficient of e1e1ᵀ in E00 and of e0e0ᵀ in E11
+    const Vec3 z = bG * kb + (2.0 * iD2) * w;
+    const Vec3 Z0 = z.cross(e1), Z1 = e0.cross(z);
+    const double kk0 = cj[0] * (il0 * il0), kk1 = cj[1] * (il1 * il1);
+    const Vec3 W0 = (0.5 * il0 * il0) * wj[0] - (0.5 * kk0) * kb;  // sym(κb, W0) on E00
+    const Vec3 W1 = (0.5 * il1 * il1) * wj[1] - (0.5 * kk1) * kb;
+    const double dg0 = aG * e1.squaredNorm(), dg1 = aG * e0.squaredNorm();
+    // Twist: c ∇m ∇mᵀ + c m sym(∂²m). With P_j = I − t_j t_jᵀ, ∂κb_g/∂e0 = dkg0 =
+    // (−2 [t1]× P0 − κb_g t1ᵀ P0)/(χ ℓ0) = s0 (−2 [t1]× + 2 (t1×t0) t0ᵀ − κb_g v0ᵀ),
+    // s0 = 1/(χ ℓ0), v0 = t1 − (t0·t1) t0, and dkg1 = s1 (2 [t0]× + 2 (t1×t0) t1ᵀ − κb_g v1ᵀ),
+    // v1 = t0 − (t0·t1) t1; J = ∂(∇_e m)/∂e = [[dkg0/(2ℓ0) − κb_g t0ᵀ/(2ℓ0²), dkg1/(2ℓ0)],
+    // [dkg0/(2ℓ1), dkg1/(2ℓ1) − κb_g t1ᵀ/(2ℓ1²)]], added as ½ c m (J + Jᵀ): in the diagonal
+    // blocks the skew parts cancel, the off-diagonal block is ½ c m (dkg1/(2ℓ0) + dkg0ᵀ/(2ℓ1)),
+    // s1/ℓ0 = s0/ℓ1 = q = 1/(χ ℓ0 ℓ1). With t1×t0 = −(χ/2) κb_g and χ − t0·t1 = 1 every
+    // term but the skew one is sym(κb_g, ·): E00 += sym(κb_g, Y0), E11 += sym(κb_g, Y1),
+    // E01 += sym(κb_g, Yt) + ½ c m q [t0 + t1]×, with (h = ½ c m, B_j = −½ h s_j/ℓ_j)
+    // Y0 = (−h/ℓ0² − B0 t0·t1) t0 + B0 t1 + (c/(8ℓ0²)) κb_g, Y1 likewise (0 ↔ 1),
+    // Yt = −½ h q (t0 + t1) + (c/(8 ℓ0 ℓ1)) κb_g.
+    const double sh = cm * 0.5;
+    const double s0 = ichi * il0, s1 = ichi * il1, q = ichi * il0 * il1;
+    const double B0 = -0.5 * sh * il0 * s0, B1 = -0.5 * sh * il1 * s1;
+    const double sq = sh * q;
+    const Vec3 t01 = t0 + t1;
+    const Vec3 Y0 = (-sh * il0 * il0 - B0 * c01) * t0 + B0 * t1 + (0.125 * ct * il0 * il0) * kbg;
+    const Vec3 Y1 = (-sh * il1 * il1 - B1 * c01) * t1 + B1 * t0 + (0.125 * ct * il1 * il1) * kbg;
+    const Vec3 Yt = (-0.5 * sq) * t01 + (0.125 * ct * il0 * il1) * kbg;
+    Mat3& A = Hb.E00;
+    Mat3& Cm = Hb.E11;
+    Mat3& B = Hb.E01;
+    // κb = ρ κb_g, ρ = ℓ0 ℓ1 χ/D (both ∝ t0×t1), and see e e1ᵀ = sym(½ see e, e): each diagonal
+    // block is two symmetric products, E00 = sym(Z0 + ½ see e1, e1) + sym(κb, W0 + Y0/ρ) + dg0 I.
+    const double irho = D * q;
+    const Vec3 V0 = W0 + irho * Y0, V1 = W1 + irho * Y1;
+    const Vec3 Zs0 = Z0 + (0.5 * see) * e1, Zs1 = Z1 + (0.5 * see) * e0;
+#pragma GCC unroll 3
+    for (int c = 0; c < 3; ++c)
+#pragma GCC unroll 3
+      for (int r = 0; r <= c; ++r) {
+        A(r, c) = (Zs0(r) * e1(c) + e1(r) * Zs0(c)) + (kb(r) * V0(c) + V0(r) * kb(c));
+        Cm(r, c) = (Zs1(r) * e0(c) + e0(r) * Zs1(c)) + (kb(r) * V1(c) + V1(r) * kb(c));
+      }
+    A(0, 0) += dg0;
+    A(1, 1) += dg0;
+    A(2, 2) += dg0;
+    Cm(0, 0) += dg1;
+    Cm(1, 1) += dg1;
+    Cm(2, 2) += dg1;
+    // E01 = ((cG + aW) e1 + Z0) e0ᵀ + e1 Z1ᵀ + aG e0 e1ᵀ − (aG (e0·e1) + N/D²) I − [2w/D]× (bending)
+    //       + sym(κb_g, Yt) + [ts]×, ts = ½ c m q (t0 + t1) (twist).
+    const Vec3 X = (cG + aW) * e1 + Z0;
+    const Vec3 ae0 = aG * e0;
+#pragma GCC unroll 3
+    for (int c = 0; c < 3; ++c)
+#pragma GCC unroll 3
+      for (int r = 0; r < 3; ++r)
+        B(r, c) = X(r) * e0(c) + e1(r) * Z1(c) + ae0(r) * e1(c) + (kbg(r) * Yt(c) + Yt(r) * kbg(c));
+    const double dB = aG * d01 + N * iD2;
+    B(0, 0) -= dB;
+    B(1, 1) -= dB;
+    B(2, 2) -= dB;
+    const Vec3 sk = (2.0 * iD) * w - sq * t01;  // −[sk]×
+    B(0, 1) += sk.z();
+    B(0, 2) -= sk.y();
+    B(1, 0) -= sk.z();
+    B(1, 2) += sk.x();
+    B(2, 0) += sk.y();
+    B(2, 1) -= sk.x();
   }
 
   // Map (e0, e1, θ0, θ1) → (x_{i−1}, θ_{i−1}, x_i, θ_i, x_{i+1}).
