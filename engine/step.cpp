@@ -356,9 +356,9 @@ void grading_stage(const Model& m, const State& s, Output& out) {
   const anatomy::AnatomyModel& a = *m.anatomy;
   out.tip_position = s.rod.x.back();
   const anatomy::CenterlineLookup::Nearest np = a.centerline_lookup->nearest(out.tip_position);
-  out.tip_radial_distance = np.radial_distance;
+  out.tip_radial_distance = np.distance;
   out.tip_branch = np.branch;
-  out.tip_grade = anatomy::grade(a.grading, np.radial_distance, np.radius, np.curvature);
+  out.tip_grade = anatomy::grade(a.grading, np.distance, np.radius, np.curvature);
   if (np.branch >= 0) {
     const auto& pts = a.centerline.branches[static_cast<size_t>(np.branch)].points;
     const size_t i = static_cast<size_t>(np.segment);

@@ -49,7 +49,6 @@ CenterlineLookup::CenterlineLookup(const CenterlineGraph& graph, const Centerlin
       s.tangent = l2 > 0.0 ? Eigen::Vector3d(s.ab / std::sqrt(l2)) : Eigen::Vector3d::UnitZ();
       s.branch = static_cast<int>(b);
       s.index = static_cast<int>(i);
-      s.entry = graph.branches[b].parent < 0 && i == 0;
       total_len += std::sqrt(l2);
       segments_.push_back(s);
     }
@@ -168,7 +167,7 @@ double CenterlineLookup::mean_candidates() const {
 }
 
 CenterlineLookup::Nearest CenterlineLookup::make_result(int segment_id, double t, double dist2,
-                                                         const Eigen::Vector3d& x) const {
+                                                         const Eigen::Vector3d& /*x*/) const {
   const Segment& s = segments_[static_cast<std::size_t>(segment_id)];
   Nearest n;
   n.branch = s.branch;
@@ -176,11 +175,6 @@ CenterlineLookup::Nearest CenterlineLookup::make_result(int segment_id, double t
   n.t = t;
   n.point = s.a + t * s.ab;
   n.distance = std::sqrt(dist2);
-  n.radial_distance = n.distance;
-  if (s.entry && t == 0.0 && s.inv_len2 > 0.0) {  // behind the entry end: from the first segment's line
-    const Eigen::Vector3d ax = x - s.a;
-    n.radial_distance = (ax - ax.dot(s.tangent) * s.tangent).norm();
-  }
   n.radius = (1.0 - t) * s.r0 + t * s.r1;
   n.curvature = (1.0 - t) * s.c0 + t * s.c1;
   n.tangent = s.tangent;

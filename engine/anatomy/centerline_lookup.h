@@ -17,17 +17,6 @@
 // A query outside the grid (which covers the centerline's bounds grown by twice
 // the largest radius) scans all segments. nearest() allocates nothing, does
 // not throw and is deterministic.
-//
-// The entry end. A root branch starts at the vessel's entry (the centerline is
-// extracted from the entry), where the scan or the phantom was cut and the
-// introducer sheath lies: the vessel goes on beyond that first point, towards
-// the puncture. For a point behind it (nearest point the root's first point,
-// its parameter clamped) the radial distance is measured from the line of the
-// first segment, |(x − a) − ((x − a)·t) t|, not from the point: a wire
-// leaving the sheath on the axis is at d ≈ 0, where the distance to the point
-// would grade it Dangerous. Every other end (a branch's capped distal end, a
-// child's start inside its parent) keeps |x − p|: a tip pressed into a cap is
-// near the wall.
 #pragma once
 
 #include <array>
@@ -61,10 +50,7 @@ class CenterlineLookup {
     int segment = -1;  // index i of the segment from point i to point i + 1 of the branch
     double t = 0.0;    // parameter along the segment in [0, 1]
     Eigen::Vector3d point = Eigen::Vector3d::Zero();    // projected point p, m
-    double distance = 0.0;                              // |x − p|, m
-    // Seed 0's d (eq. 4): the distance from the centerline, |x − p| except
-    // behind the entry end (below). m.
-    double radial_distance = 0.0;
+    double distance = 0.0;                              // d = |x − p|, m
     double radius = 0.0;                                // r_p, linear in t
     double curvature = 0.0;                             // c_p, 1/m, linear in t
     Eigen::Vector3d tangent = Eigen::Vector3d::UnitZ();  // unit segment direction (proximal → distal)
@@ -89,7 +75,6 @@ class CenterlineLookup {
     double r0, r1, c0, c1;
     Eigen::Vector3d tangent;
     int branch, index;
-    bool entry = false;  // the first segment of a root branch (see "The entry end")
   };
   // Squared distance from x to segment s and its parameter.
   static double squared_distance(const Segment& s, const Eigen::Vector3d& x, double& t);

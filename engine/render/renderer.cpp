@@ -1426,7 +1426,7 @@ Frame Renderer::render_3d(const RenderSnapshot& s, const OrbitCamera& cam, const
       radius[i] = s.wire_radius_m * vs.wire_display_scale * (tip ? 1.3 : 1.0);
       if (sc.lookup) {
         const auto near = sc.lookup->nearest(s.wire_nodes[i]);
-        colors[i] = grade_color(anatomy::grade(sc.weights, near.radial_distance, near.radius, near.curvature));  // eq. 4
+        colors[i] = grade_color(anatomy::grade(sc.weights, near.distance, near.radius, near.curvature));  // eq. 4
         halo[i] += near.radius;  // reach the whole cross-section around the node
       } else {
         colors[i] = {0.85f, 0.85f, 0.85f};

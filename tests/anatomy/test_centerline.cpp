@@ -16,7 +16,6 @@
 
 #include "engine/anatomy/centerline.h"
 #include "engine/anatomy/centerline_lookup.h"
-#include "engine/anatomy/grading.h"
 #include "engine/error.h"
 
 // The lookup's nearest() runs in the 1 ms step and must not allocate.
@@ -543,53 +542,6 @@ TEST(CenterlineLookup, InterpolatesRadiusCurvatureAndTangent) {
   EXPECT_NEAR(q.curvature, 15.0, 1e-12);
   EXPECT_NEAR(q.tangent.z(), 1.0, 1e-15);
   EXPECT_THROW(CenterlineLookup(CenterlineGraph{}), InputError);
-}
-
-TEST(CenterlineLookup, BehindTheEntryEndTheRadialDistanceIsFromTheFirstSegmentsLine) {
-  // A root branch along +z from the entry (0, 0, 0) to (0, 0, 40 mm), and a
-  // child leaving it at z = 20 mm along +x. Behind the entry (z < 0) the
-  // radial distance is the distance from the z axis; behind the root's distal
-  // end, and behind the child's start, it stays the distance to the end point.
-  CenterlineGraph g;
-  g.branches.resize(2);
-  for (int i = 0; i <= 4; ++i) {
-    CenterlinePoint p;
-    p.position = V(0, 0, 0.01 * i);
-    p.radius = 5e-3;
-    g.branches[0].points.push_back(p);
-  }
-  g.branches[1].parent = 0;
-  g.branches[1].parent_point = 2;
-  for (int i = 0; i <= 2; ++i) {
-    CenterlinePoint p;
-    p.position = V(0.008 + 0.01 * i, 0, 0.02);
-    p.radius = 2e-3;
-    g.branches[1].points.push_back(p);
-  }
-  const CenterlineLookup L(g);
-  const auto behind_entry = L.nearest(V(3e-3, 0, -4e-3));
-  EXPECT_EQ(behind_entry.branch, 0);
-  EXPECT_EQ(behind_entry.t, 0.0);
-  EXPECT_NEAR(behind_entry.distance, 5e-3, 1e-15);
-  EXPECT_NEAR(behind_entry.radial_distance, 3e-3, 1e-15);
-  const auto on_axis = L.nearest(V(0, 0, -2e-3));
-  EXPECT_NEAR(on_axis.distance, 2e-3, 1e-15);
-  EXPECT_EQ(on_axis.radial_distance, 0.0);
-  const auto behind_distal_end = L.nearest(V(3e-3, 0, 0.044));
-  EXPECT_EQ(behind_distal_end.branch, 0);
-  EXPECT_NEAR(behind_distal_end.radial_distance, 5e-3, 1e-15);
-  EXPECT_EQ(behind_distal_end.radial_distance, behind_distal_end.distance);
-  const auto before_child = L.nearest(V(0.0065, 0, 0.0228));  // nearer the child's start than the root
-  EXPECT_EQ(before_child.branch, 1);
-  EXPECT_EQ(before_child.t, 0.0);
-  EXPECT_EQ(before_child.radial_distance, before_child.distance);
-  const auto beside = L.nearest(V(2e-3, 0, 0.015));  // beside a segment: the two agree
-  EXPECT_NEAR(beside.distance, 2e-3, 1e-15);
-  EXPECT_EQ(beside.radial_distance, beside.distance);
-  // With the entry grading: on the axis behind the entry is Safe, where the distance to the point would not be.
-  const GradingWeights w{0.0, 0.0};
-  EXPECT_EQ(grade(w, L.nearest(V(0, 0, -4.5e-3)).radial_distance, 5e-3, 0.0), Grade::Safe);
-  EXPECT_EQ(grade(w, L.nearest(V(0, 0, -4.5e-3)).distance, 5e-3, 0.0), Grade::Dangerous);
 }
 
 }  // namespace
