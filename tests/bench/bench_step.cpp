@@ -17,7 +17,7 @@
 #include <string>
 #include <vector>
 
-#include "tests/step/step_fixtures.h"
+#include "tests/bench/step_bench_setup.h"
 #include "trainer/autopilot.h"
 #include "trainer/offline.h"
 #include "trainer/scenario.h"
@@ -27,14 +27,7 @@ namespace {
 
 using namespace endo;
 
-const Model& model200() {
-  static const Model model = [] {
-    ModelParams mp;
-    mp.rod_nodes = 200;
-    return make_model(step_testing::renal_anatomy(), step_testing::test_wire(0.4), mp);
-  }();
-  return model;
-}
+using step_bench::model200;
 
 void BM_StepRenal200Nodes(benchmark::State& bs) {
   const Model& model = model200();
@@ -83,12 +76,8 @@ void BM_StepRenal200NodesPressedIntoBranch(benchmark::State& bs) {
   const Model& model = model200();
   // Insert 300 mm at 20 mm/s (15 s simulated): past ~255 mm the tip meets
   // the capped end of the branch and the wire buckles along the vessel wall.
-  // (State is move-only: one pressed state, carried on by every run.)
-  static State s = [&] {
-    State st = make_state(model);
-    for (int i = 1; i <= 15000; ++i) step(model, st, Input{0.02 * i * 1e-3, 0.0});
-    return st;
-  }();
+  // (step_bench_setup.h; State is move-only: one pressed state, carried on by every run.)
+  static State s = step_bench::make_pressed_state(model);
   const std::int64_t faults0 = s.faults.total();
   const std::int64_t corrections0 = s.corrections;
   std::vector<double> us;
@@ -99,7 +88,7 @@ void BM_StepRenal200NodesPressedIntoBranch(benchmark::State& bs) {
   std::int64_t i = 0;
   for (auto _ : bs) {
     // ±0.5 mm at 1 Hz around 300 mm: the contact set persists and changes.
-    const double d = 0.300 + 0.5e-3 * std::sin(2.0 * 3.14159265358979 * static_cast<double>(i++) * 1e-3);
+    const double d = step_bench::pressed_insertion(i++);
     const auto t0 = std::chrono::steady_clock::now();
     const double c0 = thread_cpu_us();
     const Output o = step(model, s, Input{d, 0.0});
@@ -129,11 +118,7 @@ void BM_StepRenal200NodesPressedIntoBranch(benchmark::State& bs) {
 // rare re-solve, friction, feedback, grading), per node in contact.
 void BM_StepRenal200NodesPressedBreakdown(benchmark::State& bs) {
   const Model& model = model200();
-  static State s = [&] {
-    State st = make_state(model);
-    for (int i = 1; i <= 15000; ++i) step(model, st, Input{0.02 * i * 1e-3, 0.0});
-    return st;
-  }();
+  static State s = step_bench::make_pressed_state(model);
   guidewire::RodState scratch = guidewire::make_rod_state(model.rod);
   std::vector<double> step_cpu, rod_cpu, free_cpu, side, per_contact;
   const size_t n = static_cast<size_t>(bs.max_iterations);
@@ -141,7 +126,7 @@ void BM_StepRenal200NodesPressedBreakdown(benchmark::State& bs) {
   std::int64_t i = 0;
   long contacts = 0, casts = 0, hops = 0, tracked = 0, kinds[4] = {0, 0, 0, 0};
   for (auto _ : bs) {
-    const double d = 0.300 + 0.5e-3 * std::sin(2.0 * 3.14159265358979 * static_cast<double>(i++) * 1e-3);
+    const double d = step_bench::pressed_insertion(i++);
     const guidewire::RodInput rin{d, 0.0};
     scratch = s.rod;
     const double r0 = thread_cpu_us();
