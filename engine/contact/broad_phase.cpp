@@ -224,13 +224,21 @@ NearestFacet nearest_facet(const SpaceBoxes& boxes, const anatomy::Topology& top
   NearestFacet best;
   if (!p.allFinite() || boxes.nodes.empty()) return best;
   double best_d2 = std::numeric_limits<double>::infinity();
-  int stack[kStackSize];
+  // Each node on the stack with its box distance, computed once when its
+  // parent ordered its children (the same values: the pruning and the result
+  // are those of recomputing it when the node is popped).
+  struct Entry {
+    int node;
+    double d2;
+  };
+  Entry stack[kStackSize];
   for (int root : boxes.branch_roots) {
     int top = 0;
-    stack[top++] = root;
+    stack[top++] = {root, obb_squared_distance(boxes.nodes[sz(root)].box, p)};
     while (top > 0) {
-      const SpaceBoxNode& node = boxes.nodes[sz(stack[--top])];
-      if (obb_squared_distance(node.box, p) >= best_d2) continue;
+      const Entry e = stack[--top];
+      if (e.d2 >= best_d2) continue;
+      const SpaceBoxNode& node = boxes.nodes[sz(e.node)];
       if (node.child[0] < 0) {
         for (int i = node.first; i < node.first + node.count; ++i) {
           const int f = boxes.facet_order[sz(i)];
@@ -255,11 +263,11 @@ NearestFacet nearest_facet(const SpaceBoxes& boxes, const anatomy::Topology& top
       const double da = obb_squared_distance(a.box, p);
       const double db = obb_squared_distance(b.box, p);
       if (da <= db) {
-        stack[top++] = node.child[1];
-        stack[top++] = node.child[0];
+        stack[top++] = {node.child[1], db};
+        stack[top++] = {node.child[0], da};
       } else {
-        stack[top++] = node.child[0];
-        stack[top++] = node.child[1];
+        stack[top++] = {node.child[0], da};
+        stack[top++] = {node.child[1], db};
       }
     }
   }

@@ -531,31 +531,47 @@ ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<an
     }
     if (s == ProxyStatus::WalkFailed) return relocalise();
     // NeedsBroadPhase: move towards the HIP unless the segment enters the wall.
-    // A released SSP's segment starts exactly on the wall: the facets that
-    // contain the SSP meet its line only there, where the tangent-cone test
-    // has already judged it (it leaves into the lumen); every other facet is
-    // searched from t = 0.
-    int buffer[1];
-    const std::span<const int> own = incident_facets(topology, proxy.kind, proxy.element, buffer);
-    proxy.cast_from = proxy.ssp;
-    const SegmentHit hit = first_entering_crossing(boxes, topology, lumen_vertices_in, proxy.ssp, hip, own);
-    ++proxy.casts;
-    if (!hit.ok) return relocalise();
-    if (hit.facet < 0) {
-      go_free(proxy, hip);
-      const NearestFacet nf = nearest_facet(boxes, topology, lumen_vertices_in, hip);
-      proxy.ball_center = hip;
-      proxy.ball_radius = nf.ok ? nf.distance : 0.0;
-      proxy.hops = hops;
-      return ProxyStatus::Free;
+    // A free SSP that left its safe ball asks for its new ball (around the
+    // HIP, radius the HIP's distance to the wall) first: when that ball holds
+    // the whole segment SSP → HIP (with the ball's margin, ≫ the crossing
+    // test's 1e-9 barycentric margin) no facet can meet the segment, so the
+    // segment query would find nothing and is skipped (the proxy ends as the
+    // query's "no crossing" leaves it). A released SSP (on the wall, so never
+    // inside such a ball) asks for it only when it goes free.
+    NearestFacet nf;
+    bool have_ball = false;
+    if (proxy.kind == ElementKind::Free) {
+      nf = nearest_facet(boxes, topology, lumen_vertices_in, hip);
+      have_ball = true;
     }
-    // First contact: the SSP stops at the crossing, held by that facet.
-    TriangleClosest c;
-    c.point = hit.point;
-    c.weights = hit.weights;
-    c.region = TriangleRegion::Interior;
-    set_contact(topology, lumen_vertices, proxy, hit.facet, c, ElementKind::Facet, hit.facet);
-    proxy.hip = hip;
+    proxy.cast_from = proxy.ssp;
+    if (!(have_ball && nf.ok && (hip - proxy.ssp).norm() < nf.distance * (1.0 - params.ball_margin))) {
+      // The segment query. A released SSP's segment starts exactly on the
+      // wall: the facets that contain the SSP meet its line only there, where
+      // the tangent-cone test has already judged it (it leaves into the
+      // lumen); every other facet is searched from t = 0.
+      int buffer[1];
+      const std::span<const int> own = incident_facets(topology, proxy.kind, proxy.element, buffer);
+      const SegmentHit hit = first_entering_crossing(boxes, topology, lumen_vertices_in, proxy.ssp, hip, own);
+      ++proxy.casts;
+      if (!hit.ok) return relocalise();
+      if (hit.facet >= 0) {
+        // First contact: the SSP stops at the crossing, held by that facet.
+        TriangleClosest c;
+        c.point = hit.point;
+        c.weights = hit.weights;
+        c.region = TriangleRegion::Interior;
+        set_contact(topology, lumen_vertices, proxy, hit.facet, c, ElementKind::Facet, hit.facet);
+        proxy.hip = hip;
+        continue;
+      }
+    }
+    go_free(proxy, hip);
+    if (!have_ball) nf = nearest_facet(boxes, topology, lumen_vertices_in, hip);
+    proxy.ball_center = hip;
+    proxy.ball_radius = nf.ok ? nf.distance : 0.0;
+    proxy.hops = hops;
+    return ProxyStatus::Free;
   }
   // Phase budget spent: the SSP is on the wall where the last crossing put it.
   proxy.hops = hops;

@@ -36,7 +36,8 @@
 // only at its start, which the cone test judged). A free SSP's query is
 // skipped while the HIP stays inside its safe ball (a ball around a point of
 // the lumen with radius its distance to the wall, which the segment cannot
-// leave).
+// leave), and when the HIP has left it, while the segment lies inside the new
+// safe ball around the HIP (asked first, as the free SSP needs it anyway).
 //
 // Folded edges (two facets lying back to back, unit normals summing to less
 // than 1e-6: a defect of the surface, e.g. a flap folded flat over a
@@ -103,7 +104,9 @@ struct Proxy {
   // Diagnostics of the last update.
   int hops = 0;          // facets visited by the walk
   int casts = 0;         // broad-phase segment queries
-  Vec3 cast_from = Vec3::Zero();  // start of the last segment query (the SSP then)
+  // Start of the last segment query (the SSP then), or of the segment a new
+  // safe ball cleared instead of a query (casts not counted).
+  Vec3 cast_from = Vec3::Zero();
   int relocalisations = 0;  // cumulative
   int faults = 0;           // cumulative
 };
