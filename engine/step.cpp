@@ -24,37 +24,6 @@ void drop_contact(State& s, size_t k) {
   s.wall_contacts[k] = contact::WallContact{};
 }
 
-// (proxy, force) => the tangential part of the contact stiffness K = −∂f/∂x (step.h,
-// "Contact stiffness on edges and vertices"). The SSP of a vertex element stays on
-// the vertex while the HIP moves within its normal cone, and that of an edge element
-// slides along the edge only: f = −F(p) n with n = (x − s)/p, p = |x − s|, so
-//   −∂f/∂x = F'(p) n nᵀ + (F/p) (I − n nᵀ)           (vertex)
-//   −∂f/∂x = F'(p) n nᵀ + (F/p) (I − n nᵀ − t tᵀ)     (edge, unit tangent t ⟂ n),
-// (differentiate f = −F(p) (x − s)/p with s fixed, resp. s the projection of x on
-// the edge line: the rotation of the contact normal, the geometric stiffness of a
-// point–point / point–line penalty). A facet's SSP follows the HIP tangentially:
-// no tangential term. F is the normal force, −f·n ≥ 0.
-Eigen::Matrix3d contact_curvature_stiffness(const Model& m, const contact::Proxy& p, const Vector3d& f) {
-  if ((p.kind != contact::ElementKind::Vertex && p.kind != contact::ElementKind::Edge) || !(p.penetration > 0.0))
-    return Eigen::Matrix3d::Zero();
-  const Vector3d& n = p.normal;
-  const double secant = std::max(0.0, -f.dot(n)) / p.penetration;  // F/p
-  Eigen::Matrix3d P = Eigen::Matrix3d::Identity() - n * n.transpose();
-  if (p.kind == contact::ElementKind::Edge) {
-    const auto& topo = m.anatomy->topology;
-    const auto& ev = topo.edge_vertices[static_cast<size_t>(p.element)];
-    const auto& X = m.contact_vertices();  // the surface the proxies run on (the lumen, or its offset)
-    Vector3d t = X[static_cast<size_t>(ev[1])] - X[static_cast<size_t>(ev[0])];
-    t -= t.dot(n) * n;
-    const double tl = t.norm();
-    if (tl > 0.0) {
-      t /= tl;
-      P -= t * t.transpose();
-    }
-  }
-  return secant * P;
-}
-
 // (proxies, wall) => wall_contacts, contacts: the wall response of node k and its
 // contact spring for the next rod step (see step.h). Returns true in contact.
 bool wall_stage(const Model& m, State& s, size_t k, guidewire::ContactSet& cs) {
@@ -73,22 +42,10 @@ bool wall_stage(const Model& m, State& s, size_t k, guidewire::ContactSet& cs) {
     drop_contact(s, k);
     return false;
   }
-  // Wall tangent stiffness at δ*: f_w(δ) = k_w (t/β)(exp(βδ/t) − 1) (wall_response.h,
-  // Fung 1967) ⇒ f_w'(δ) = k_w exp(βδ/t); β = 0: k_w.
-  double kt = wc.wall_stiffness;
-  const double beta = m.params.wall_law.beta;
-  if (beta > 0.0) {
-    double t = 0.0;
-    for (int i = 0; i < 3; ++i)
-      if (p.vertices[i] >= 0) t += p.weights[i] * m.wall.thickness[static_cast<size_t>(p.vertices[i])];
-    if (t > 0.0) kt *= std::exp(beta * wc.delta / t);
-  }
-  const double kc = m.coupling_stiffness;
-  const double keff = (kt > 0.0 && std::isfinite(kt)) ? kc * kt / (kc + kt) : kc;  // springs in series
-  const Vector3d n = p.normal;  // into the wall
   cs.force[k] = f;
-  cs.stiffness[k] = keff * n * n.transpose() + contact_curvature_stiffness(m, p, f);
-  cs.normal[k] = -n;  // rod.h: from the wall into the lumen
+  cs.stiffness[k] = contact::contact_stiffness(m.wall, m.anatomy->topology, p, wc, f, m.coupling_stiffness,
+                                               m.params.wall_law, m.contact_vertices());
+  cs.normal[k] = -p.normal;  // rod.h: from the wall into the lumen (p.normal: into the wall)
   s.in_contact[k] = 1;
   return true;
 }

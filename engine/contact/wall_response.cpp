@@ -279,4 +279,41 @@ Vec3 contact_response(const CondensedWall& wall, const anatomy::Topology& lumen,
   return force;
 }
 
+Mat3 contact_curvature_stiffness(const anatomy::Topology& lumen, const std::vector<anatomy::Vec3>& surface,
+                                 const Proxy& p, const Vec3& f) {
+  if ((p.kind != ElementKind::Vertex && p.kind != ElementKind::Edge) || !(p.penetration > 0.0)) return Mat3::Zero();
+  const Vec3& n = p.normal;
+  const double secant = std::max(0.0, -f.dot(n)) / p.penetration;  // F/p
+  Mat3 P = Mat3::Identity() - n * n.transpose();
+  if (p.kind == ElementKind::Edge) {
+    const auto& ev = lumen.edge_vertices[sz(p.element)];
+    Vec3 t = surface[sz(ev[1])] - surface[sz(ev[0])];
+    t -= t.dot(n) * n;
+    const double tl = t.norm();
+    if (tl > 0.0) {
+      t /= tl;
+      P -= t * t.transpose();
+    }
+  }
+  return secant * P;
+}
+
+Mat3 contact_stiffness(const CondensedWall& wall, const anatomy::Topology& lumen, const Proxy& p,
+                       const WallContact& out, const Vec3& f, double k_c, const WallLaw& law,
+                       const std::vector<anatomy::Vec3>& surface) {
+  // Wall tangent stiffness at δ*: f_w(δ) = k_w (t/β)(exp(βδ/t) − 1) (see the
+  // header, Fung 1967) ⇒ f_w'(δ) = k_w exp(βδ/t); β = 0: k_w.
+  double kt = out.wall_stiffness;
+  const double beta = law.beta;
+  if (beta > 0.0) {
+    double t = 0.0;
+    for (int i = 0; i < 3; ++i)
+      if (p.vertices[sz(i)] >= 0) t += p.weights[sz(i)] * wall.thickness[sz(p.vertices[sz(i)])];
+    if (t > 0.0) kt *= std::exp(beta * out.delta / t);
+  }
+  const double keff = (kt > 0.0 && std::isfinite(kt)) ? k_c * kt / (k_c + kt) : k_c;  // springs in series
+  const Vec3& n = p.normal;  // into the wall
+  return keff * n * n.transpose() + contact_curvature_stiffness(lumen, surface, p, f);
+}
+
 }  // namespace endo::contact

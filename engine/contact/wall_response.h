@@ -143,4 +143,30 @@ Vec3 contact_response(const CondensedWall& wall, const anatomy::Topology& lumen,
                       const WallLaw& law, const BisectionParams& params, WallContact& out,
                       const std::vector<anatomy::Vec3>* surface = nullptr);
 
+// The stiffness block K = −∂f/∂x of the contact force f on the HIP x that the
+// step loads into the rod's implicit system (step.h "Contact springs"): the
+// coupling spring and the wall in series along the contact direction n,
+//   k_eff n nᵀ,  k_eff = k_c k_t / (k_c + k_t),  k_t = f_w'(δ*) = k_w exp(βδ*/t)
+// (the derivative of wall_reaction: Fung 1967; β = 0: k_w), plus
+// contact_curvature_stiffness. `out` is contact_response's result for the
+// proxy, f its returned force, `surface` the vertices the proxy moves on.
+Mat3 contact_stiffness(const CondensedWall& wall, const anatomy::Topology& lumen, const Proxy& proxy,
+                       const WallContact& out, const Vec3& f, double k_c, const WallLaw& law,
+                       const std::vector<anatomy::Vec3>& surface);
+
+// The tangential part of the contact stiffness (step.h, "Contact stiffness on
+// edges and vertices"). The SSP of a vertex element stays on the vertex while
+// the HIP moves within its normal cone, and that of an edge element slides
+// along the edge only: f = −F(p) n with n = (x − s)/p, p = |x − s|, so
+//   −∂f/∂x = F'(p) n nᵀ + (F/p) (I − n nᵀ)           (vertex)
+//   −∂f/∂x = F'(p) n nᵀ + (F/p) (I − n nᵀ − t tᵀ)     (edge, unit tangent t ⟂ n),
+// (differentiate f = −F(p) (x − s)/p with s fixed, resp. s the projection of x on
+// the edge line: the rotation of the contact normal, the geometric stiffness of a
+// point–point / point–line penalty). A facet's SSP follows the HIP tangentially:
+// no tangential term. F is the normal force, −f·n ≥ 0. Returns the (F/p) term
+// (zero on a facet, when free or without penetration); `surface`: the vertices
+// the proxy moves on (its edge's tangent).
+Mat3 contact_curvature_stiffness(const anatomy::Topology& lumen, const std::vector<anatomy::Vec3>& surface,
+                                 const Proxy& proxy, const Vec3& f);
+
 }  // namespace endo::contact
