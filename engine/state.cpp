@@ -44,6 +44,8 @@ std::uint64_t hash_vector(const std::vector<T>& v, std::uint64_t h) noexcept {
 }
 
 // Proxies and wall contacts hold padding; hash their fields, not their bytes.
+// A proxy's ball_facet (a search hint that changes no result) and its
+// diagnostics (hops, casts, cast_from, counts) are left out.
 std::uint64_t hash_proxy(const contact::Proxy& p, std::uint64_t h) noexcept {
   h = hash_bytes(p.ssp.data(), 3, h);
   h = hash_bytes(p.hip.data(), 3, h);

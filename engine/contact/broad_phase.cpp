@@ -220,10 +220,19 @@ SpaceBoxes refit_space_boxes(const SpaceBoxes& boxes, const std::vector<anatomy:
 }
 
 NearestFacet nearest_facet(const SpaceBoxes& boxes, const anatomy::Topology& topology,
-                           const std::vector<anatomy::Vec3>& vertices, const Vec3& p) {
+                           const std::vector<anatomy::Vec3>& vertices, const Vec3& p, int hint) {
   NearestFacet best;
   if (!p.allFinite() || boxes.nodes.empty()) return best;
   double best_d2 = std::numeric_limits<double>::infinity();
+  if (hint >= 0 && sz(hint) < topology.facet_vertices.size()) {
+    const anatomy::Facet& t = topology.facet_vertices[sz(hint)];
+    const TriangleClosest c = closest_point_on_triangle(p, vertices[sz(t[0])], vertices[sz(t[1])], vertices[sz(t[2])]);
+    best_d2 = (c.point - p).squaredNorm();
+    best.facet = hint;
+    best.point = c.point;
+    best.weights = c.weights;
+    best.region = c.region;
+  }
   // Each node on the stack with its box distance, computed once when its
   // parent ordered its children (the same values: the pruning and the result
   // are those of recomputing it when the node is popped).

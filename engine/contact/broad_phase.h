@@ -70,9 +70,13 @@ struct NearestFacet {
 };
 
 // Exact nearest point of the lumen surface to p (ties: the first facet found
-// in the deterministic traversal order).
+// in the deterministic traversal order). `hint`: a facet believed near p (a
+// free proxy's last nearest facet), tested first so that its distance bounds
+// the search from the start; the distance found is the same with or without
+// it (the minimum over all facets), ties may name the hint. −1 or out of
+// range: no hint.
 NearestFacet nearest_facet(const SpaceBoxes& boxes, const anatomy::Topology& topology,
-                           const std::vector<anatomy::Vec3>& vertices, const Vec3& p);
+                           const std::vector<anatomy::Vec3>& vertices, const Vec3& p, int hint = -1);
 
 struct SegmentHit {
   int facet = -1;  // −1: no entering crossing

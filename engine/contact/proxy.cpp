@@ -194,6 +194,7 @@ void set_contact(const anatomy::Topology& topo, const Verts& v, Proxy& p, int fa
   p.weights = c.weights;
   p.ssp = c.point;
   p.ball_radius = 0.0;
+  p.ball_facet = facet;
   (void)v;
 }
 
@@ -454,6 +455,7 @@ bool place(const anatomy::Topology& topology, const Verts& lumen_vertices, const
     go_free(proxy, point);
     proxy.ball_center = point;
     proxy.ball_radius = nf.distance;
+    proxy.ball_facet = nf.facet;
     return true;
   }
   TriangleClosest c;
@@ -541,7 +543,7 @@ ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<an
     NearestFacet nf;
     bool have_ball = false;
     if (proxy.kind == ElementKind::Free) {
-      nf = nearest_facet(boxes, topology, lumen_vertices_in, hip);
+      nf = nearest_facet(boxes, topology, lumen_vertices_in, hip, proxy.ball_facet);
       have_ball = true;
     }
     proxy.cast_from = proxy.ssp;
@@ -567,9 +569,10 @@ ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<an
       }
     }
     go_free(proxy, hip);
-    if (!have_ball) nf = nearest_facet(boxes, topology, lumen_vertices_in, hip);
+    if (!have_ball) nf = nearest_facet(boxes, topology, lumen_vertices_in, hip, proxy.ball_facet);
     proxy.ball_center = hip;
     proxy.ball_radius = nf.ok ? nf.distance : 0.0;
+    if (nf.ok) proxy.ball_facet = nf.facet;
     proxy.hops = hops;
     return ProxyStatus::Free;
   }

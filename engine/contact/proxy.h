@@ -101,6 +101,10 @@ struct Proxy {
   // Free proxy's safe ball (radius 0: none, the next move is checked).
   Vec3 ball_center = Vec3::Zero();
   double ball_radius = 0.0;
+  // The facet nearest the ball's centre (or the contact facet while on the
+  // wall): where the next safe ball's nearest_facet query starts its bound. A
+  // search hint only, it changes no result (−1: none).
+  int ball_facet = -1;
   // Diagnostics of the last update.
   int hops = 0;          // facets visited by the walk
   int casts = 0;         // broad-phase segment queries

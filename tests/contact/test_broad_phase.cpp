@@ -63,6 +63,36 @@ TEST(BroadPhase, NearestFacetIsExact) {
   }
 }
 
+// A hint (the free proxy's last nearest facet, proxy.h) only starts the
+// search bound: the distance is bit for bit the one without it, whichever
+// facet is hinted (near, far, or invalid), and the facet named is at that
+// distance.
+TEST(BroadPhase, NearestFacetHintChangesNoDistance) {
+  const anatomy::TriangleMesh m = testing::capped_tube(12, 20, 3e-3, 3e-2);
+  const anatomy::Topology topo = anatomy::build_topology(m);
+  std::vector<int> labels;
+  for (const anatomy::Facet& f : m.facets) labels.push_back(m.vertices[f[0]].z() > 1.5e-2 ? 1 : 0);
+  const SpaceBoxes b = build_space_boxes(m.vertices, m.facets, labels, 6);
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::uniform_int_distribution<int> facet(-2, static_cast<int>(m.facets.size()) + 1);
+  for (int i = 0; i < 3000; ++i) {
+    const Vec3 p(6e-3 * u(rng), 6e-3 * u(rng), 1.5e-2 + 2e-2 * u(rng));
+    const NearestFacet plain = nearest_facet(b, topo, m.vertices, p);
+    ASSERT_TRUE(plain.ok);
+    const Vec3 q = p + Vec3(1e-4 * u(rng), 1e-4 * u(rng), 1e-4 * u(rng));
+    // The nearest facet of a nearby point (the proxy's case) and a random one.
+    for (const int hint : {nearest_facet(b, topo, m.vertices, q).facet, facet(rng)}) {
+      const NearestFacet h = nearest_facet(b, topo, m.vertices, p, hint);
+      ASSERT_TRUE(h.ok);
+      ASSERT_EQ(h.distance, plain.distance) << i << " hint " << hint;
+      const auto c = closest_point_on_triangle(p, m.vertices[m.facets[h.facet][0]], m.vertices[m.facets[h.facet][1]],
+                                               m.vertices[m.facets[h.facet][2]]);
+      ASSERT_EQ(std::sqrt((c.point - p).squaredNorm()), plain.distance) << i;
+    }
+  }
+}
+
 TEST(BroadPhase, FirstEnteringCrossingMatchesBruteForce) {
   const anatomy::TriangleMesh m = anatomy::fixtures::icosphere(2, 1.0);
   const anatomy::Topology topo = anatomy::build_topology(m);
