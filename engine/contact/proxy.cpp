@@ -534,12 +534,13 @@ ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<an
     if (s == ProxyStatus::WalkFailed) return relocalise();
     // NeedsBroadPhase: move towards the HIP unless the segment enters the wall.
     // A free SSP that left its safe ball asks for its new ball (around the
-    // HIP, radius the HIP's distance to the wall) first: when that ball holds
-    // the whole segment SSP → HIP (with the ball's margin, ≫ the crossing
-    // test's 1e-9 barycentric margin) no facet can meet the segment, so the
-    // segment query would find nothing and is skipped (the proxy ends as the
-    // query's "no crossing" leaves it). A released SSP (on the wall, so never
-    // inside such a ball) asks for it only when it goes free.
+    // HIP, radius d the HIP's distance to the wall) first: when that ball
+    // holds the whole segment SSP → HIP, with the ball's margin and a slack of
+    // 1e-9 × the surface's diagonal (more than the query's 1e-9 barycentric
+    // margin reaches beyond a facet's rim), no facet comes near the segment,
+    // so the segment query would find nothing and is skipped (the proxy ends
+    // as the query's "no crossing" leaves it). A released SSP (on the wall, so
+    // never inside such a ball) asks for it only when it goes free.
     NearestFacet nf;
     bool have_ball = false;
     if (proxy.kind == ElementKind::Free) {
@@ -547,7 +548,8 @@ ProxyStatus update_proxy(const anatomy::Topology& topology, const std::vector<an
       have_ball = true;
     }
     proxy.cast_from = proxy.ssp;
-    if (!(have_ball && nf.ok && (hip - proxy.ssp).norm() < nf.distance * (1.0 - params.ball_margin))) {
+    const double slack = 1e-9 * boxes.scale;
+    if (!(have_ball && nf.ok && (hip - proxy.ssp).norm() + slack < nf.distance * (1.0 - params.ball_margin))) {
       // The segment query. A released SSP's segment starts exactly on the
       // wall: the facets that contain the SSP meet its line only there, where
       // the tangent-cone test has already judged it (it leaves into the
