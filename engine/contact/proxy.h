@@ -36,7 +36,8 @@
 // only at its start, which the cone test judged). A free SSP's query is
 // skipped while the HIP stays inside its safe ball (a ball around a point of
 // the lumen with radius its distance to the wall, which the segment cannot
-// leave).
+// leave), and when the HIP has left it, while the segment lies inside the new
+// safe ball around the HIP (asked first, as the free SSP needs it anyway).
 //
 // Folded edges (two facets lying back to back, unit normals summing to less
 // than 1e-6: a defect of the surface, e.g. a flap folded flat over a
@@ -100,10 +101,16 @@ struct Proxy {
   // Free proxy's safe ball (radius 0: none, the next move is checked).
   Vec3 ball_center = Vec3::Zero();
   double ball_radius = 0.0;
+  // The facet nearest the ball's centre (or the contact facet while on the
+  // wall): where the next safe ball's nearest_facet query starts its bound. A
+  // search hint only, it changes no result (−1: none).
+  int ball_facet = -1;
   // Diagnostics of the last update.
   int hops = 0;          // facets visited by the walk
   int casts = 0;         // broad-phase segment queries
-  Vec3 cast_from = Vec3::Zero();  // start of the last segment query (the SSP then)
+  // Start of the last segment query (the SSP then), or of the segment a new
+  // safe ball cleared instead of a query (casts not counted).
+  Vec3 cast_from = Vec3::Zero();
   int relocalisations = 0;  // cumulative
   int faults = 0;           // cumulative
 };
