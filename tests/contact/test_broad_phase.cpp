@@ -42,12 +42,23 @@ TEST(BroadPhase, StructureHoldsEveryFacetOnceInSmallLeaves) {
   }
 }
 
+// A capped 3 mm tube, 30 mm long, in two branches (z above / below its middle),
+// with its box tree (leaf size 6): the nearest-facet tests' lumen.
+struct TubeBoxes {
+  anatomy::TriangleMesh m = testing::capped_tube(12, 20, 3e-3, 3e-2);
+  anatomy::Topology topo = anatomy::build_topology(m);
+  SpaceBoxes b = [this] {
+    std::vector<int> labels;
+    for (const anatomy::Facet& f : m.facets) labels.push_back(m.vertices[f[0]].z() > 1.5e-2 ? 1 : 0);
+    return build_space_boxes(m.vertices, m.facets, labels, 6);
+  }();
+};
+
 TEST(BroadPhase, NearestFacetIsExact) {
-  const anatomy::TriangleMesh m = testing::capped_tube(12, 20, 3e-3, 3e-2);
-  const anatomy::Topology topo = anatomy::build_topology(m);
-  std::vector<int> labels;
-  for (const anatomy::Facet& f : m.facets) labels.push_back(m.vertices[f[0]].z() > 1.5e-2 ? 1 : 0);
-  const SpaceBoxes b = build_space_boxes(m.vertices, m.facets, labels, 6);
+  const TubeBoxes t;
+  const anatomy::TriangleMesh& m = t.m;
+  const anatomy::Topology& topo = t.topo;
+  const SpaceBoxes& b = t.b;
   std::mt19937_64 rng(3);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   for (int i = 0; i < 3000; ++i) {
@@ -68,11 +79,10 @@ TEST(BroadPhase, NearestFacetIsExact) {
 // facet is hinted (near, far, or invalid), and the facet named is at that
 // distance.
 TEST(BroadPhase, NearestFacetHintChangesNoDistance) {
-  const anatomy::TriangleMesh m = testing::capped_tube(12, 20, 3e-3, 3e-2);
-  const anatomy::Topology topo = anatomy::build_topology(m);
-  std::vector<int> labels;
-  for (const anatomy::Facet& f : m.facets) labels.push_back(m.vertices[f[0]].z() > 1.5e-2 ? 1 : 0);
-  const SpaceBoxes b = build_space_boxes(m.vertices, m.facets, labels, 6);
+  const TubeBoxes t;
+  const anatomy::TriangleMesh& m = t.m;
+  const anatomy::Topology& topo = t.topo;
+  const SpaceBoxes& b = t.b;
   std::mt19937_64 rng(5);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   std::uniform_int_distribution<int> facet(-2, static_cast<int>(m.facets.size()) + 1);
