@@ -851,9 +851,8 @@ inline void scatter_element(RodWorkspace& w, double* band, int base, const Vec11
 // to Hv_r (r < c), stores Hv_c = Σ_r H(r, c) q_r (summed from r0 up, then the diagonal)
 // and scales the column by cH, adding `diag` (the mass term) to its diagonal. A fixed height L lets g++ unroll it and pair the
 // independent updates; the sum keeps its order (bit-identical to the loop).
-template <size_t L>
-inline void hv_column(double* __restrict col, const double* __restrict q, double* __restrict Hv, double cH,
-                      double diag) {
+[[gnu::always_inline]] inline void hv_column_any(double* __restrict col, const double* __restrict q,
+                                                double* __restrict Hv, double cH, double diag, size_t L) {
   const double qc = q[L];
   double acc = 0.0;
 #pragma GCC unroll 16
@@ -866,18 +865,10 @@ inline void hv_column(double* __restrict col, const double* __restrict q, double
   Hv[L] = acc + col[L] * qc;
   col[L] = col[L] * cH + diag;
 }
-inline void hv_column_any(double* __restrict col, const double* __restrict q, double* __restrict Hv, double cH,
-                          double diag, size_t L) {
-  const double qc = q[L];
-  double acc = 0.0;
-  for (size_t r = 0; r < L; ++r) {
-    const double hrc = col[r];
-    Hv[r] += hrc * qc;
-    acc += hrc * q[r];
-    col[r] = cH * hrc;
-  }
-  Hv[L] = acc + col[L] * qc;
-  col[L] = col[L] * cH + diag;
+template <size_t L>
+[[gnu::always_inline]] inline void hv_column(double* __restrict col, const double* __restrict q, double* __restrict Hv,
+                                            double cH, double diag) {
+  hv_column_any(col, q, Hv, cH, diag, L);  // inlined with L constant: unrolled
 }
 
 // One implicit-Euler substep of size h towards the (already clamped) command `in`.
