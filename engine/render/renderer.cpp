@@ -443,6 +443,32 @@ void draw_hud(Frame& f, const RenderSnapshot& s, int scale, const std::string& e
   if (!extra.empty()) draw_text(f, x, f.height - line, extra, scale, 255, 255, 160);
 }
 
+// Buffers and vertex array of a lit lumen mesh (the full lumen or a level of
+// detail): positions and normals 3 floats, colours 4 floats a vertex (attributes
+// 0, 1, 2), triangle indices. Vertex data may be updated later; indices not.
+void upload_lumen_mesh(const std::vector<float>& positions, const std::vector<float>& normals,
+                       const std::vector<float>& colors, const std::vector<std::uint32_t>& indices, GLuint& pos,
+                       GLuint& normal, GLuint& color, GLuint& index, GLuint& vao) {
+  glCreateBuffers(1, &pos);
+  glNamedBufferData(pos, static_cast<GLsizeiptr>(positions.size() * 4), positions.data(), GL_DYNAMIC_DRAW);
+  glCreateBuffers(1, &normal);
+  glNamedBufferData(normal, static_cast<GLsizeiptr>(normals.size() * 4), normals.data(), GL_DYNAMIC_DRAW);
+  glCreateBuffers(1, &color);
+  glNamedBufferData(color, static_cast<GLsizeiptr>(colors.size() * 4), colors.data(), GL_DYNAMIC_DRAW);
+  glCreateBuffers(1, &index);
+  glNamedBufferData(index, static_cast<GLsizeiptr>(indices.size() * 4), indices.data(), GL_STATIC_DRAW);
+  glCreateVertexArrays(1, &vao);
+  glVertexArrayVertexBuffer(vao, 0, pos, 0, 12);
+  glVertexArrayVertexBuffer(vao, 1, normal, 0, 12);
+  glVertexArrayVertexBuffer(vao, 2, color, 0, 16);
+  for (GLuint a = 0; a < 3; ++a) {
+    glEnableVertexArrayAttrib(vao, a);
+    glVertexArrayAttribFormat(vao, a, a == 2 ? 4 : 3, GL_FLOAT, GL_FALSE, 0);
+    glVertexArrayAttribBinding(vao, a, a);
+  }
+  glVertexArrayElementBuffer(vao, index);
+}
+
 void check_snapshot(const RenderSnapshot& s, std::size_t vertex_count) {
   for (std::size_t i = 0; i < s.wire_nodes.size(); ++i)
     if (!s.wire_nodes[i].allFinite())
@@ -1138,24 +1164,8 @@ Renderer::Renderer(std::shared_ptr<const Scene> scene, const ContextParams& cont
       ch.count += 3;
     }
   }
-  glCreateBuffers(1, &m.lumen_pos);
-  glNamedBufferData(m.lumen_pos, static_cast<GLsizeiptr>(m.positions.size() * 4), m.positions.data(), GL_DYNAMIC_DRAW);
-  glCreateBuffers(1, &m.lumen_normal);
-  glNamedBufferData(m.lumen_normal, static_cast<GLsizeiptr>(normals.size() * 4), normals.data(), GL_DYNAMIC_DRAW);
-  glCreateBuffers(1, &m.lumen_color);
-  glNamedBufferData(m.lumen_color, static_cast<GLsizeiptr>(colors.size() * 4), colors.data(), GL_DYNAMIC_DRAW);
-  glCreateBuffers(1, &m.lumen_index);
-  glNamedBufferData(m.lumen_index, static_cast<GLsizeiptr>(indices.size() * 4), indices.data(), GL_STATIC_DRAW);
-  glCreateVertexArrays(1, &m.lumen_vao);
-  glVertexArrayVertexBuffer(m.lumen_vao, 0, m.lumen_pos, 0, 12);
-  glVertexArrayVertexBuffer(m.lumen_vao, 1, m.lumen_normal, 0, 12);
-  glVertexArrayVertexBuffer(m.lumen_vao, 2, m.lumen_color, 0, 16);
-  for (GLuint a = 0; a < 3; ++a) {
-    glEnableVertexArrayAttrib(m.lumen_vao, a);
-    glVertexArrayAttribFormat(m.lumen_vao, a, a == 2 ? 4 : 3, GL_FLOAT, GL_FALSE, 0);
-    glVertexArrayAttribBinding(m.lumen_vao, a, a);
-  }
-  glVertexArrayElementBuffer(m.lumen_vao, m.lumen_index);
+  upload_lumen_mesh(m.positions, normals, colors, indices, m.lumen_pos, m.lumen_normal, m.lumen_color, m.lumen_index,
+                    m.lumen_vao);
 
   for (const auto& [mesh, error] : {std::pair{&sc.lumen_lod, sc.lumen_lod_error_m}, std::pair{&sc.lumen_lod_far, sc.lumen_lod_far_error_m}}) {
     if (mesh->facets.empty()) continue;
@@ -1213,24 +1223,7 @@ Renderer::Renderer(std::shared_ptr<const Scene> scene, const ContextParams& cont
     lod_indices.reserve(lod.facets.size() * 3);
     for (const auto& f : lod.facets)
       for (int v : f) lod_indices.push_back(static_cast<std::uint32_t>(v));
-    glCreateBuffers(1, &l.pos);
-    glNamedBufferData(l.pos, static_cast<GLsizeiptr>(l.positions.size() * 4), l.positions.data(), GL_DYNAMIC_DRAW);
-    glCreateBuffers(1, &l.normal);
-    glNamedBufferData(l.normal, static_cast<GLsizeiptr>(l.normals.size() * 4), l.normals.data(), GL_DYNAMIC_DRAW);
-    glCreateBuffers(1, &l.color);
-    glNamedBufferData(l.color, static_cast<GLsizeiptr>(l.colors.size() * 4), l.colors.data(), GL_DYNAMIC_DRAW);
-    glCreateBuffers(1, &l.index);
-    glNamedBufferData(l.index, static_cast<GLsizeiptr>(lod_indices.size() * 4), lod_indices.data(), GL_STATIC_DRAW);
-    glCreateVertexArrays(1, &l.vao);
-    glVertexArrayVertexBuffer(l.vao, 0, l.pos, 0, 12);
-    glVertexArrayVertexBuffer(l.vao, 1, l.normal, 0, 12);
-    glVertexArrayVertexBuffer(l.vao, 2, l.color, 0, 16);
-    for (GLuint a = 0; a < 3; ++a) {
-      glEnableVertexArrayAttrib(l.vao, a);
-      glVertexArrayAttribFormat(l.vao, a, a == 2 ? 4 : 3, GL_FLOAT, GL_FALSE, 0);
-      glVertexArrayAttribBinding(l.vao, a, a);
-    }
-    glVertexArrayElementBuffer(l.vao, l.index);
+    upload_lumen_mesh(l.positions, l.normals, l.colors, lod_indices, l.pos, l.normal, l.color, l.index, l.vao);
   }
 
   glCreateBuffers(1, &m.wire_vbo);
